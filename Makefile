@@ -1,0 +1,36 @@
+# Two commands on a fresh machine:  `make demo`  and  `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test test-slow lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+## demo: set up and run the main job on the bundled defaults
+demo: $(STAMP)
+	$(VENV)/bin/p3dof ik --heave 20 --roll 5 --pitch -4
+	$(VENV)/bin/p3dof fk --motors 10 -5 15
+
+## test: set up, lint, and run the test suite (slow suites excluded)
+test: $(STAMP)
+	$(VENV)/bin/ruff check p3dof solvers tests benchmarks
+	$(PY) -m pytest -m "not slow" -q
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check p3dof solvers tests benchmarks
+	$(VENV)/bin/ruff format --check p3dof solvers tests
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_kinematics.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

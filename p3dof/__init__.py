@@ -1,0 +1,44 @@
+"""p3dof: kinematics, IK solvers and motor control for 3-DOF 2-link motion platforms.
+
+SI units throughout the API (m, rad, s). See ``docs/conventions.md`` for frames and signs.
+"""
+
+from .exceptions import (
+    AssemblyError,
+    GeometryError,
+    InvalidInputError,
+    P3dofError,
+    UnreachableError,
+)
+from .geometry import TABLE_I, PlatformGeometry
+from .kinematics import (
+    BatchIKSolution,
+    FKSolution,
+    IKSolution,
+    Platform,
+    Pose,
+    Target,
+    euler_zyx,
+    rotation_zyx,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "TABLE_I",
+    "AssemblyError",
+    "BatchIKSolution",
+    "FKSolution",
+    "GeometryError",
+    "IKSolution",
+    "InvalidInputError",
+    "P3dofError",
+    "Platform",
+    "PlatformGeometry",
+    "Pose",
+    "Target",
+    "UnreachableError",
+    "__version__",
+    "euler_zyx",
+    "rotation_zyx",
+]

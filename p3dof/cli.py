@@ -1,0 +1,164 @@
+"""The ``p3dof`` command line. Human units (mm, deg) at this edge only, always labelled."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+
+from . import __version__
+from .exceptions import P3dofError, UnreachableError
+from .geometry import PlatformGeometry
+from .kinematics import Platform, Pose, Target
+
+DESCRIPTION = """\
+p3dof: kinematics and control of 3-DOF 2-link motion platforms (heave, roll, pitch).
+
+Units on the command line: lengths in millimetres (mm), angles in degrees (deg).
+The Python API uses SI units (m, rad, s).
+
+Conventions (ISO 8855 vehicle axes):
+  world frame O   centre of the base at motor-axis height; x forward (towards motor 1),
+                  y left, z up; motors at azimuth 0, 120, 240 deg.
+  motor angle     0 when the crank points horizontally at the centre; positive raises it.
+  knee angle      between the extension of the crank and the rod (the paper's theta_n2).
+  plate pose      R = Rz(yaw) Ry(pitch) Rx(roll); positive roll lowers the right side,
+                  positive pitch lowers the nose; heave = plate height - home height.
+  x, y, yaw       parasitic motion forced by the legs (reported, not commanded).
+Default geometry: the paper's Table I (R 281.33, r 230, l1 90, l2 241.63 mm), motor limit +/-45 deg.
+"""
+
+
+def _add_geometry_args(p: argparse.ArgumentParser) -> None:
+    g = PlatformGeometry()
+    grp = p.add_argument_group("geometry (mm / deg; default: Table I)")
+    grp.add_argument("--R", type=float, default=g.R * 1e3, metavar="MM", help="base radius O-A_n [mm]")
+    grp.add_argument("--r", type=float, default=g.r * 1e3, metavar="MM", help="plate radius to C_n [mm]")
+    grp.add_argument("--l1", type=float, default=g.l1 * 1e3, metavar="MM", help="crank length [mm]")
+    grp.add_argument("--l2", type=float, default=g.l2 * 1e3, metavar="MM", help="rod length [mm]")
+    grp.add_argument(
+        "--motor-limit", type=float, default=math.degrees(g.motor_limit), metavar="DEG", help="motor limit [deg]"
+    )
+
+
+def geometry_from_args(args) -> PlatformGeometry:
+    return PlatformGeometry(
+        R=args.R / 1e3,
+        r=args.r / 1e3,
+        l1=args.l1 / 1e3,
+        l2=args.l2 / 1e3,
+        motor_limit=math.radians(args.motor_limit),
+    )
+
+
+def pose_json(pose: Pose) -> dict:
+    return {
+        "x_mm": pose.x * 1e3,
+        "y_mm": pose.y * 1e3,
+        "z_mm": pose.z * 1e3,
+        "heave_mm": pose.heave * 1e3,
+        "roll_deg": math.degrees(pose.roll),
+        "pitch_deg": math.degrees(pose.pitch),
+        "yaw_deg": math.degrees(pose.yaw),
+    }
+
+
+def _deg_list(a) -> list[float]:
+    return [float(math.degrees(v)) for v in np.asarray(a)]
+
+
+def _print_table(motor, knee, pose: Pose, extra: dict | None = None) -> None:
+    print("motor angles  [deg]: " + "  ".join(f"{v:+9.4f}" for v in _deg_list(motor)))
+    print("knee angles   [deg]: " + "  ".join(f"{v:+9.4f}" for v in _deg_list(knee)))
+    pj = pose_json(pose)
+    print(
+        f"plate pose: x {pj['x_mm']:+.4f} mm  y {pj['y_mm']:+.4f} mm  z {pj['z_mm']:.4f} mm  "
+        f"(heave {pj['heave_mm']:+.4f} mm)"
+    )
+    print(f"            roll {pj['roll_deg']:+.4f} deg  pitch {pj['pitch_deg']:+.4f} deg  yaw {pj['yaw_deg']:+.4f} deg")
+    for k, v in (extra or {}).items():
+        print(f"{k}: {v}")
+
+
+def cmd_ik(args) -> int:
+    platform = Platform(geometry_from_args(args))
+    target = Target(args.heave / 1e3, math.radians(args.roll), math.radians(args.pitch))
+    sol = platform.inverse(target, saturate=args.saturate)
+    if args.json:
+        out = {
+            "motor_angles_deg": _deg_list(sol.motor_angles),
+            "knee_angles_deg": _deg_list(sol.knee_angles),
+            "pose": pose_json(sol.pose),
+            "branches": list(sol.branches),
+            "saturated": sol.saturated,
+        }
+        print(json.dumps(out, indent=2))
+    else:
+        extra = {"saturated": "yes (target moved into reach)"} if sol.saturated else None
+        _print_table(sol.motor_angles, sol.knee_angles, sol.pose, extra)
+    return 0
+
+
+def cmd_fk(args) -> int:
+    platform = Platform(geometry_from_args(args))
+    sol = platform.forward(np.radians(args.motors))
+    if args.json:
+        out = {
+            "motor_angles_deg": _deg_list(sol.motor_angles),
+            "knee_angles_deg": _deg_list(sol.knee_angles),
+            "pose": pose_json(sol.pose),
+            "ball_points_mm": (sol.ball_points * 1e3).tolist(),
+            "iterations": sol.iterations,
+            "residual_m": sol.residual,
+        }
+        print(json.dumps(out, indent=2))
+    else:
+        _print_table(sol.motor_angles, sol.knee_angles, sol.pose)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="p3dof", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--version", action="version", version=f"p3dof {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("ik", help="inverse kinematics: plate pose -> motor angles")
+    p.add_argument("--heave", type=float, default=0.0, metavar="MM", help="heave [mm] (default 0)")
+    p.add_argument("--roll", type=float, default=0.0, metavar="DEG", help="roll [deg], + lowers right side")
+    p.add_argument("--pitch", type=float, default=0.0, metavar="DEG", help="pitch [deg], + lowers nose")
+    p.add_argument("--saturate", action="store_true", help="move an unreachable target into reach instead of failing")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    _add_geometry_args(p)
+    p.set_defaults(func=cmd_ik)
+
+    p = sub.add_parser("fk", help="forward kinematics: motor angles -> plate pose")
+    p.add_argument("--motors", type=float, nargs=3, required=True, metavar="DEG", help="motor angles 1 2 3 [deg]")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    _add_geometry_args(p)
+    p.set_defaults(func=cmd_fk)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 1
+    try:
+        return int(args.func(args) or 0)
+    except UnreachableError as e:
+        print(f"p3dof: unreachable: {e}", file=sys.stderr)
+        return 2
+    except (P3dofError, ValueError) as e:
+        print(f"p3dof: error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,101 @@
+"""Exception tree of p3dof.
+
+Every error raised on purpose by the library derives from :class:`P3dofError`, so a
+caller can catch the whole family at once. Narrow subclasses keep the offending data
+as attributes, so a program can react without parsing the message.
+"""
+
+from __future__ import annotations
+
+
+class P3dofError(Exception):
+    """Root of every p3dof error."""
+
+
+class GeometryError(P3dofError, ValueError):
+    """A platform geometry is invalid (bad length, or a linkage that cannot assemble).
+
+    Attributes:
+        parameter: Name of the offending parameter (e.g. ``"l2"``).
+        value: Its value (SI units).
+    """
+
+    def __init__(self, parameter: str, value: object, reason: str) -> None:
+        self.parameter = parameter
+        self.value = value
+        self.reason = reason
+        super().__init__(f"invalid geometry parameter {parameter}={value!r}: {reason}")
+
+
+class UnreachableError(P3dofError):
+    """A target pose cannot be reached.
+
+    Attributes:
+        leg: Leg index, 1-based as in the paper (1 = front motor).
+        reason: ``"rod"`` (the crank/rod pair cannot span the distance to C_n) or
+            ``"motor_limit"`` (it can, but only beyond the motor limit of eq. 14).
+        value: For ``"rod"``: the required reach ratio |K|/D (> 1 means out of reach);
+            for ``"motor_limit"``: the required motor angle [rad].
+        limit: For ``"rod"``: 1.0; for ``"motor_limit"``: the motor limit [rad].
+        target: The requested target, if known.
+    """
+
+    def __init__(
+        self,
+        leg: int,
+        reason: str,
+        value: float,
+        limit: float,
+        target: object | None = None,
+    ) -> None:
+        self.leg = leg
+        self.reason = reason
+        self.value = value
+        self.limit = limit
+        self.target = target
+        if reason == "rod":
+            msg = (
+                f"leg {leg}: rod cannot reach C_{leg} "
+                f"(reach ratio {value:.4f} > {limit:.1f}; crank l1 and rod l2 cannot span it)"
+            )
+        else:
+            msg = f"leg {leg}: motor limit exceeded (needs {_deg(value):+.3f} deg, limit +/-{_deg(limit):.1f} deg)"
+        if target is not None:
+            msg += f" for target {target}"
+        super().__init__(msg)
+
+
+class AssemblyError(P3dofError):
+    """Forward kinematics found no assembly of the mechanism (or did not converge).
+
+    Attributes:
+        motor_angles: The motor angles that were asked for [rad].
+        residual: Remaining constraint residual [m] when the iteration stopped.
+        iterations: Newton iterations performed.
+    """
+
+    def __init__(self, message: str, motor_angles=None, residual: float = float("nan"), iterations: int = 0):
+        self.motor_angles = motor_angles
+        self.residual = residual
+        self.iterations = iterations
+        super().__init__(message)
+
+
+def _deg(x: float) -> float:
+    import math
+
+    return math.degrees(x)
+
+
+class InvalidInputError(P3dofError, ValueError):
+    """An input is malformed (non-finite, wrong shape, out of its domain).
+
+    Attributes:
+        field: Name of the offending input field.
+        value: The offending value.
+    """
+
+    def __init__(self, field: str, value: object, reason: str = "must be finite") -> None:
+        self.field = field
+        self.value = value
+        super().__init__(f"{field}={value!r}: {reason}")

@@ -1,0 +1,601 @@
+"""Closed-form inverse kinematics, Newton forward kinematics, batch forms.
+
+Conventions (``docs/conventions.md``): world frame O at motor-axis height, x forward (towards
+motor 1), y left, z up. Plate frame P at the centre of the C_n triangle, x towards C_1.
+Orientation R = Rz(yaw) Ry(pitch) Rx(roll). Heave = z_P - home height. SI units throughout.
+
+Closed form (the paper's "recursive method", solved exactly instead of numerically):
+
+1. Each ball joint C_n must stay in the vertical plane of its leg (through O and A_n). Writing
+   C_n = p + Rz(yaw) q_n with q_n = Ry(pitch) Rx(roll) c_n, the three plane conditions are
+   ``v_n . p + beta_n cos(yaw) + alpha_n sin(yaw) = 0`` (v_n the in-plane normal, alpha_n/beta_n the
+   radial/tangential parts of q_n). The v_n sum to zero, so summing the three gives
+   ``tan(yaw) = -sum(beta) / sum(alpha)``; then x, y follow linearly. These are the parasitic
+   motions.
+2. Each leg is then a planar two-link problem from A_n to C_n with two branches; the branch nearest
+   the previous solution is chosen (home branch, knee angle in (0, pi), by default).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exceptions import AssemblyError, InvalidInputError, UnreachableError
+from .geometry import TABLE_I, PlatformGeometry
+
+__all__ = [
+    "BatchIKSolution",
+    "FKSolution",
+    "IKSolution",
+    "Platform",
+    "Pose",
+    "Target",
+    "euler_zyx",
+    "rotation_zyx",
+]
+
+_TWO_PI = 2.0 * math.pi
+
+LIMIT_TOLERANCE = 1e-9
+"""Motor angles within this much beyond the limit [rad] count as at the limit (rounding)."""
+
+
+def _wrap(a):
+    """Wrap angles to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), _TWO_PI)
+
+
+def _finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InvalidInputError(name, value, "must be a real number") from None
+    if not math.isfinite(v):
+        raise InvalidInputError(name, value, "must be finite")
+    return v
+
+
+def _finite_vec(name: str, value, n: int = 3) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InvalidInputError(name, value, f"must be {n} real numbers") from None
+    if a.shape != (n,):
+        raise InvalidInputError(name, value, f"must have {n} elements, got {a.size}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InvalidInputError(f"{name}[{i}]", a[i], "must be finite")
+    return a
+
+
+def rotation_zyx(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll); broadcasts, returns shape (..., 3, 3)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    R = np.empty((*np.broadcast(cr, cp, cy).shape, 3, 3))
+    R[..., 0, 0] = cy * cp
+    R[..., 0, 1] = cy * sp * sr - sy * cr
+    R[..., 0, 2] = cy * sp * cr + sy * sr
+    R[..., 1, 0] = sy * cp
+    R[..., 1, 1] = sy * sp * sr + cy * cr
+    R[..., 1, 2] = sy * sp * cr - cy * sr
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = cp * sr
+    R[..., 2, 2] = cp * cr
+    return R
+
+
+def euler_zyx(R: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of a rotation matrix, inverse of :func:`rotation_zyx`."""
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+@dataclass(frozen=True)
+class Target:
+    """The three controlled coordinates of the plate.
+
+    Attributes:
+        heave: Plate-centre height above its home height [m].
+        roll: Rotation about x; positive lowers the right side [rad].
+        pitch: Rotation about y; positive lowers the nose [rad].
+
+    Raises:
+        InvalidInputError: (a ValueError) naming the field if a value is not finite.
+    """
+
+    heave: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("heave", "roll", "pitch"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+
+    def scaled(self, s: float) -> Target:
+        return Target(self.heave * s, self.roll * s, self.pitch * s)
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.heave, self.roll, self.pitch])
+
+    def __str__(self) -> str:
+        return (
+            f"(heave {self.heave * 1e3:+.2f} mm, roll {math.degrees(self.roll):+.3f} deg, "
+            f"pitch {math.degrees(self.pitch):+.3f} deg)"
+        )
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Full 6-DOF plate pose in the world frame (P relative to O).
+
+    Attributes:
+        x, y, z: Plate-centre position [m]; x and y are parasitic motion.
+        roll, pitch, yaw: Z-Y-X Euler angles [rad]; yaw is parasitic motion.
+        heave: z minus the home height [m].
+    """
+
+    x: float
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+    heave: float
+
+    @property
+    def position(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.z])
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return rotation_zyx(self.roll, self.pitch, self.yaw)
+
+    def homogeneous(self) -> np.ndarray:
+        """4x4 transform T_P^O."""
+        T = np.eye(4)
+        T[:3, :3] = self.rotation
+        T[:3, 3] = self.position
+        return T
+
+    @property
+    def target(self) -> Target:
+        return Target(self.heave, self.roll, self.pitch)
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("x", "y", "z", "heave", "roll", "pitch", "yaw")}
+
+
+@dataclass(frozen=True)
+class IKSolution:
+    """Result of :meth:`Platform.inverse`.
+
+    Attributes:
+        motor_angles: theta_n1, shape (3,) [rad].
+        knee_angles: theta_n2, shape (3,) [rad].
+        pose: Full plate pose including parasitic x, y, yaw.
+        ball_points: C_n in the world frame, shape (3, 3) [m].
+        branches: Per leg, ``"home"`` (knee angle in (0, pi)) or ``"alt"``.
+        target: The target that was reached.
+        requested: The target that was asked for (differs from ``target`` if saturated).
+        saturated: True if the requested target was unreachable and ``saturate=True`` moved it.
+    """
+
+    motor_angles: np.ndarray
+    knee_angles: np.ndarray
+    pose: Pose
+    ball_points: np.ndarray
+    branches: tuple[str, str, str]
+    target: Target
+    requested: Target
+    saturated: bool = False
+
+
+@dataclass(frozen=True)
+class FKSolution:
+    """Result of :meth:`Platform.forward`.
+
+    Attributes:
+        motor_angles: theta_n1, shape (3,) [rad].
+        knee_angles: theta_n2 that close the loops, shape (3,) [rad].
+        pose: Plate pose.
+        ball_points: C_n, shape (3, 3) [m].
+        iterations: Newton iterations used.
+        residual: Largest eq. (13) residual at the solution [m].
+    """
+
+    motor_angles: np.ndarray
+    knee_angles: np.ndarray
+    pose: Pose
+    ball_points: np.ndarray
+    iterations: int
+    residual: float
+
+
+@dataclass(frozen=True)
+class BatchIKSolution:
+    """Result of :meth:`Platform.inverse_batch` (home branch for every pose).
+
+    Arrays have N rows; entries of unreachable poses are NaN.
+
+    Attributes:
+        motor_angles: (N, 3) [rad].
+        knee_angles: (N, 3) [rad].
+        x, y, z, yaw: (N,) parasitic motion and height [m, rad].
+        reachable: (N,) bool.
+        reason: (N,) str: ``""`` if reachable, else ``"rod"`` or ``"motor_limit"``.
+        leg: (N,) int: first failing leg (1..3), 0 if reachable.
+    """
+
+    motor_angles: np.ndarray
+    knee_angles: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    yaw: np.ndarray
+    reachable: np.ndarray
+    reason: np.ndarray
+    leg: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    def __len__(self) -> int:
+        return self.motor_angles.shape[0]
+
+
+class Platform:
+    """Kinematics of one 3-DOF 2-link platform.
+
+    Args:
+        geometry: Platform geometry; defaults to the paper's Table I.
+    """
+
+    def __init__(self, geometry: PlatformGeometry | None = None) -> None:
+        self.geometry = geometry if geometry is not None else TABLE_I
+        g = self.geometry
+        a = np.asarray(g.azimuths)
+        self._u = np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)  # radial unit (3,3)
+        self._v = np.stack([-np.sin(a), np.cos(a), np.zeros(3)], axis=1)  # leg-plane normal
+        self._c = g.plate_points()  # C_n in P
+        self._A = g.motor_points()
+        self.home_height = g.home_height
+        self._home_knee = np.full(3, g.home_knee_angle)
+
+    def __repr__(self) -> str:
+        g = self.geometry
+        return f"Platform(R={g.R}, r={g.r}, l1={g.l1}, l2={g.l2})"
+
+    # ------------------------------------------------------------------ closed form core
+    def _solve(self, heave, roll, pitch):
+        """Vectorised closed form; returns a dict of arrays for N poses, both branches."""
+        with np.errstate(invalid="ignore"):
+            return self._solve_unchecked(heave, roll, pitch)
+
+    def _solve_unchecked(self, heave, roll, pitch):
+        g = self.geometry
+        heave = np.atleast_1d(np.asarray(heave, dtype=float))
+        roll = np.atleast_1d(np.asarray(roll, dtype=float))
+        pitch = np.atleast_1d(np.asarray(pitch, dtype=float))
+        heave, roll, pitch = np.broadcast_arrays(heave, roll, pitch)
+        cr, sr = np.cos(roll)[:, None], np.sin(roll)[:, None]
+        cp, sp = np.cos(pitch)[:, None], np.sin(pitch)[:, None]
+        cx, cy = self._c[:, 0][None, :], self._c[:, 1][None, :]
+        # q_n = Ry(pitch) Rx(roll) c_n, each (N, 3 legs)
+        qx = cx * cp + cy * sr * sp
+        qy = cy * cr
+        qz = -cx * sp + cy * sr * cp
+        ux, uy = self._u[:, 0][None, :], self._u[:, 1][None, :]
+        alpha = ux * qx + uy * qy  # radial part
+        beta = -uy * qx + ux * qy  # tangential part
+        yaw = np.arctan2(-beta.sum(axis=1), alpha.sum(axis=1))
+        cyw, syw = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        Qx = cyw * qx - syw * qy
+        Qy = syw * qx + cyw * qy
+        vx, vy = -uy, ux
+        t = vx * Qx + vy * Qy  # v_n . Q_n
+        x = -(2.0 / 3.0) * (vx * t).sum(axis=1)
+        y = -(2.0 / 3.0) * (vy * t).sum(axis=1)
+        z = heave + self.home_height
+        Cx = x[:, None] + Qx
+        Cy = y[:, None] + Qy
+        Cz = z[:, None] + qz
+        rho = ux * Cx + uy * Cy
+        din = g.R - rho  # inward distance from A_n to C_n's radial coordinate
+        dz = Cz
+        D = np.hypot(din, dz)
+        K = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1)
+        ratio = K / D
+        gamma = np.arctan2(dz, din)
+        acos = np.arccos(np.clip(ratio, -1.0, 1.0))
+        t1 = np.stack([gamma - acos, gamma + acos])  # (2 branches, N, 3)
+        elev = np.arctan2(dz[None] - g.l1 * np.sin(t1), din[None] - g.l1 * np.cos(t1))
+        t2 = _wrap(elev - t1)
+        t1 = _wrap(t1)
+        return {
+            "x": x,
+            "y": y,
+            "z": z,
+            "yaw": yaw,
+            "C": np.stack([Cx, Cy, Cz], axis=-1),  # (N, 3, 3)
+            "ratio": ratio,
+            "t1": t1,
+            "t2": t2,
+        }
+
+    # --------------------------------------------------------------------------- inverse
+    def inverse(self, target: Target, previous=None, *, saturate: bool = False) -> IKSolution:
+        """Closed-form inverse kinematics (the paper's recursive method).
+
+        Args:
+            target: Heave [m], roll [rad], pitch [rad].
+            previous: The previous solution (:class:`IKSolution` or :class:`FKSolution`) or the
+                previous motor angles (3,) [rad]. Per leg, the branch nearest to it is chosen.
+                ``None`` selects the home branch.
+            saturate: If True, an unreachable target is replaced by the farthest reachable
+                pose on the straight path from home to it (flagged ``saturated``) instead of
+                raising. Meant for real-time loops.
+
+        Raises:
+            UnreachableError: The target is out of reach (rod) or needs a motor beyond its
+                limit, and ``saturate`` is False.
+            InvalidInputError: A field of ``target`` or ``previous`` is not finite.
+        """
+        if not isinstance(target, Target):
+            target = Target(*target)
+        prev_t1, prev_t2 = self._previous(previous)
+        try:
+            return self._inverse_exact(target, prev_t1, prev_t2, target)
+        except UnreachableError:
+            if not saturate:
+                raise
+        return self._saturate(target, prev_t1, prev_t2)
+
+    def _previous(self, previous):
+        if previous is None:
+            return None, None
+        if isinstance(previous, (IKSolution, FKSolution)):
+            return np.asarray(previous.motor_angles, float), np.asarray(previous.knee_angles, float)
+        return _finite_vec("previous", previous), None
+
+    def _inverse_exact(self, target: Target, prev_t1, prev_t2, requested: Target, saturated=False) -> IKSolution:
+        s = self._solve(target.heave, target.roll, target.pitch)
+        ratio = s["ratio"][0]
+        for n in range(3):
+            if not abs(ratio[n]) <= 1.0:
+                raise UnreachableError(n + 1, "rod", float(abs(ratio[n])), 1.0, target)
+        t1 = s["t1"][:, 0, :]  # (2, 3)
+        t2 = s["t2"][:, 0, :]
+        if prev_t1 is None:
+            choice = np.zeros(3, dtype=int)
+        else:
+            d = _wrap(t1 - prev_t1[None]) ** 2
+            if prev_t2 is not None:
+                d = d + _wrap(t2 - prev_t2[None]) ** 2
+            choice = np.argmin(d, axis=0)
+        idx = np.arange(3)
+        m = t1[choice, idx]
+        k = t2[choice, idx]
+        lim = self.geometry.motor_limit
+        for n in range(3):
+            if abs(m[n]) > lim + LIMIT_TOLERANCE:
+                raise UnreachableError(n + 1, "motor_limit", float(m[n]), lim, target)
+        m = np.clip(m, -lim, lim)  # rounding within LIMIT_TOLERANCE never leaves the limit
+        pose = Pose(
+            x=float(s["x"][0]),
+            y=float(s["y"][0]),
+            z=float(s["z"][0]),
+            roll=target.roll,
+            pitch=target.pitch,
+            yaw=float(s["yaw"][0]),
+            heave=target.heave,
+        )
+        branches = tuple("home" if 0.0 < kk < math.pi else "alt" for kk in k)
+        return IKSolution(m.copy(), k.copy(), pose, s["C"][0].copy(), branches, target, requested, saturated)
+
+    def _reachable(self, target: Target, prev_t1, prev_t2) -> bool:
+        try:
+            self._inverse_exact(target, prev_t1, prev_t2, target)
+        except UnreachableError:
+            return False
+        return True
+
+    def _saturate(self, target: Target, prev_t1, prev_t2, coarse: int = 32, tol: float = 1e-10) -> IKSolution:
+        home = Target()
+        if not self._reachable(home, prev_t1, prev_t2):
+            # Home itself is unreachable only for a geometry that should have failed validation.
+            raise UnreachableError(0, "rod", float("nan"), 1.0, home)
+        lo, hi = 0.0, 1.0
+        # First unreachable point along the ray (the reachable set need not be star-shaped).
+        for i in range(1, coarse + 1):
+            s = i / coarse
+            if not self._reachable(target.scaled(s), prev_t1, prev_t2):
+                hi = s
+                break
+            lo = s
+        while hi - lo > tol:
+            mid = 0.5 * (lo + hi)
+            if self._reachable(target.scaled(mid), prev_t1, prev_t2):
+                lo = mid
+            else:
+                hi = mid
+        return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, target, saturated=True)
+
+    # --------------------------------------------------------------------- batch inverse
+    def inverse_batch(self, heave, roll, pitch) -> BatchIKSolution:
+        """Vectorised closed-form IK over N poses (home branch), no exception per pose.
+
+        Args:
+            heave: (N,) [m]; roll, pitch: (N,) [rad] (scalars broadcast).
+
+        Returns:
+            A :class:`BatchIKSolution`; non-finite inputs are marked unreachable with reason
+            ``"nonfinite"``.
+        """
+        s = self._solve(heave, roll, pitch)
+        lim = self.geometry.motor_limit
+        t1 = s["t1"][0]
+        t2 = s["t2"][0]
+        N = t1.shape[0]
+        with np.errstate(invalid="ignore"):
+            rod_bad = ~(np.abs(s["ratio"]) <= 1.0)
+            lim_bad = ~rod_bad & ~(np.abs(t1) <= lim + LIMIT_TOLERANCE)
+        t1 = np.clip(t1, -lim, lim)
+        inputs = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (heave, roll, pitch))), 1)
+        nonfinite = ~np.isfinite(inputs).all(axis=1)
+        reason = np.full(N, "", dtype="<U11")
+        leg = np.zeros(N, dtype=int)
+        # Report the first failing leg; rod failures take precedence over limit failures.
+        for bad, name in ((lim_bad, "motor_limit"), (rod_bad, "rod")):
+            anyb = bad.any(axis=1)
+            reason[anyb] = name
+            leg[anyb] = np.argmax(bad, axis=1)[anyb] + 1
+        reason[nonfinite] = "nonfinite"
+        leg[nonfinite] = 0
+        ok = reason == ""
+        t1 = np.where(ok[:, None], t1, np.nan)
+        t2 = np.where(ok[:, None], t2, np.nan)
+        nan = np.where(ok, 0.0, np.nan)
+        return BatchIKSolution(
+            motor_angles=t1,
+            knee_angles=t2,
+            x=s["x"] + nan,
+            y=s["y"] + nan,
+            z=s["z"] + nan,
+            yaw=s["yaw"] + nan,
+            reachable=ok,
+            reason=reason,
+            leg=leg,
+        )
+
+    # --------------------------------------------------------------------------- forward
+    def leg_points(self, motor_angles, knee_angles) -> tuple[np.ndarray, np.ndarray]:
+        """B_n and C_n in the world frame for given joint angles, each (3, 3) [m]."""
+        g = self.geometry
+        m = np.asarray(motor_angles, float)
+        k = np.asarray(knee_angles, float)
+        u = self._u
+        ez = np.array([0.0, 0.0, 1.0])
+        B = self._A + g.l1 * (-np.cos(m)[:, None] * u + np.sin(m)[:, None] * ez)
+        e = m + k
+        C = B + g.l2 * (-np.cos(e)[:, None] * u + np.sin(e)[:, None] * ez)
+        return B, C
+
+    def pose_from_points(self, C: np.ndarray) -> Pose:
+        """Plate pose from the three ball-joint centres C_n (3, 3) [m]."""
+        p = C.mean(axis=0)
+        e1 = C[0] - p
+        e1 /= np.linalg.norm(e1)
+        n = np.cross(C[1] - C[0], C[2] - C[0])
+        n /= np.linalg.norm(n)
+        e2 = np.cross(n, e1)
+        Rm = np.column_stack([e1, e2, n])
+        roll, pitch, yaw = euler_zyx(Rm)
+        return Pose(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw, float(p[2] - self.home_height))
+
+    def closure_residuals(self, motor_angles, knee_angles) -> np.ndarray:
+        """Eq. (13) residuals |C_iC_j| - sqrt(3) r for pairs (1,2), (1,3), (3,2) [m]."""
+        _, C = self.leg_points(motor_angles, knee_angles)
+        side = self.geometry.side
+        return np.array(
+            [
+                np.linalg.norm(C[0] - C[1]) - side,
+                np.linalg.norm(C[0] - C[2]) - side,
+                np.linalg.norm(C[2] - C[1]) - side,
+            ]
+        )
+
+    def forward(
+        self,
+        motor_angles,
+        previous=None,
+        *,
+        tol: float = 1e-12,
+        max_iterations: int = 50,
+        check_limits: bool = True,
+    ) -> FKSolution:
+        """Forward kinematics by Newton's method on the eq. (13) constraints.
+
+        The unknowns are the three knee angles; the motor angles are given.
+
+        Args:
+            motor_angles: theta_n1 (3,) [rad].
+            previous: A previous :class:`FKSolution`/:class:`IKSolution` (or knee angles (3,))
+                to warm-start from; default the home knee angle.
+            tol: Convergence tolerance on the largest residual [m].
+            max_iterations: Newton iteration cap.
+            check_limits: Reject motor angles beyond the motor limit.
+
+        Raises:
+            UnreachableError: A motor angle is beyond the limit (``check_limits``).
+            AssemblyError: No assembly found (Newton did not converge, the constraint Jacobian
+                is singular, or the plate came out upside down).
+            InvalidInputError: Non-finite motor angles.
+        """
+        m = _finite_vec("motor_angles", motor_angles)
+        g = self.geometry
+        if check_limits:
+            for n in range(3):
+                if abs(m[n]) > g.motor_limit + LIMIT_TOLERANCE:
+                    raise UnreachableError(n + 1, "motor_limit", float(m[n]), g.motor_limit)
+        if previous is None:
+            k = self._home_knee.copy()
+        elif isinstance(previous, (IKSolution, FKSolution)):
+            k = np.asarray(previous.knee_angles, float).copy()
+        else:
+            k = _finite_vec("previous", previous).copy()
+        pairs = ((0, 1), (0, 2), (2, 1))
+        side2 = g.side**2
+        u = self._u
+        ez = np.array([0.0, 0.0, 1.0])
+
+        def residual(k):
+            _, C = self.leg_points(m, k)
+            f = np.array([np.dot(C[i] - C[j], C[i] - C[j]) - side2 for i, j in pairs])
+            return f / (2.0 * g.side), C  # ~ metres near the solution
+
+        f, C = residual(k)
+        it = 0
+        while True:
+            err = float(np.max(np.abs(f)))
+            if err <= tol:
+                break
+            if it >= max_iterations:
+                raise AssemblyError(
+                    f"forward kinematics did not converge in {max_iterations} iterations "
+                    f"(residual {err:.3e} m) for motor angles {np.degrees(m).round(3).tolist()} deg",
+                    m,
+                    err,
+                    it,
+                )
+            e = m + k
+            dC = g.l2 * (np.sin(e)[:, None] * u + np.cos(e)[:, None] * ez)  # dC_n / dk_n
+            J = np.zeros((3, 3))
+            for row, (i, j) in enumerate(pairs):
+                d = (C[i] - C[j]) / g.side
+                J[row, i] += d @ dC[i]
+                J[row, j] -= d @ dC[j]
+            try:
+                step = np.linalg.solve(J, -f)
+            except np.linalg.LinAlgError:
+                raise AssemblyError("singular constraint Jacobian: no unique assembly", m, err, it) from None
+            # Backtracking line search keeps Newton from wandering to another assembly.
+            a = 1.0
+            while True:
+                kn = k + a * step
+                fn, Cn = residual(kn)
+                if np.max(np.abs(fn)) < err or a < 1e-4:
+                    break
+                a *= 0.5
+            k, f, C = kn, fn, Cn
+            it += 1
+        k = _wrap(k)
+        pose = self.pose_from_points(C)
+        normal_z = pose.rotation[2, 2]
+        if normal_z <= 0.0 or abs(pose.roll) > math.pi / 2:
+            raise AssemblyError("assembly found with the plate upside down", m, err, it)
+        return FKSolution(m.copy(), k, pose, C, it, err)
