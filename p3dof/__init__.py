@@ -5,6 +5,7 @@ SI units throughout the API (m, rad, s). See ``docs/conventions.md`` for frames 
 
 from .exceptions import (
     AssemblyError,
+    DescriptionError,
     GeometryError,
     InvalidInputError,
     P3dofError,
@@ -28,6 +29,7 @@ __all__ = [
     "TABLE_I",
     "AssemblyError",
     "BatchIKSolution",
+    "DescriptionError",
     "FKSolution",
     "GeometryError",
     "IKSolution",

@@ -102,21 +102,76 @@ def cmd_ik(args) -> int:
     return 0
 
 
+ENGINES = ("paper", "pinocchio", "mujoco")
+
+
+def forward_by_engine(engine: str, geometry: PlatformGeometry, motor_angles) -> dict:
+    """FK with one engine; returns knee angles, pose, ball points, closure residual [m]."""
+    platform = Platform(geometry)
+    if engine == "paper":
+        sol = platform.forward(motor_angles)
+        return {
+            "knee_angles": sol.knee_angles,
+            "pose": sol.pose,
+            "ball_points": sol.ball_points,
+            "iterations": sol.iterations,
+            "closure_residual_m": sol.residual,
+        }
+    # limits and input checks are the same for every engine
+    platform.forward(motor_angles)
+    from .model import MujocoModel, PinocchioModel
+
+    m = MujocoModel(geometry) if engine == "mujoco" else PinocchioModel(geometry)
+    q = m.assemble(np.asarray(motor_angles, float))
+    return {
+        "knee_angles": q[m.knee_idx],
+        "pose": m.plate_pose(q),
+        "ball_points": m.ball_points(q),
+        "closure_residual_m": float(np.max(np.abs(m.closure_residual(q)))),
+    }
+
+
 def cmd_fk(args) -> int:
-    platform = Platform(geometry_from_args(args))
-    sol = platform.forward(np.radians(args.motors))
+    motors = np.radians(args.motors)
+    res = forward_by_engine(args.engine, geometry_from_args(args), motors)
     if args.json:
         out = {
-            "motor_angles_deg": _deg_list(sol.motor_angles),
-            "knee_angles_deg": _deg_list(sol.knee_angles),
-            "pose": pose_json(sol.pose),
-            "ball_points_mm": (sol.ball_points * 1e3).tolist(),
-            "iterations": sol.iterations,
-            "residual_m": sol.residual,
+            "engine": args.engine,
+            "motor_angles_deg": _deg_list(motors),
+            "knee_angles_deg": _deg_list(res["knee_angles"]),
+            "pose": pose_json(res["pose"]),
+            "ball_points_mm": (np.asarray(res["ball_points"]) * 1e3).tolist(),
+            "closure_residual_m": res["closure_residual_m"],
         }
         print(json.dumps(out, indent=2))
     else:
-        _print_table(sol.motor_angles, sol.knee_angles, sol.pose)
+        _print_table(motors, res["knee_angles"], res["pose"], {"engine": args.engine})
+    return 0
+
+
+def cmd_urdf(args) -> int:
+    from .description import generate_urdf
+
+    text = generate_urdf(geometry_from_args(args))
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+        print(f"wrote {args.out} ({len(text)} bytes)", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def cmd_reference_poses(args) -> int:
+    from . import reference
+
+    text = reference.dump(reference.generate())
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text)
+        print(f"wrote {args.out}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
     return 0
 
 
@@ -138,9 +193,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fk", help="forward kinematics: motor angles -> plate pose")
     p.add_argument("--motors", type=float, nargs=3, required=True, metavar="DEG", help="motor angles 1 2 3 [deg]")
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="paper",
+        help="paper: Newton on eq. (13); pinocchio: URDF + point-anchor closures; mujoco: URDF + connects",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     _add_geometry_args(p)
     p.set_defaults(func=cmd_fk)
+
+    p = sub.add_parser("urdf", help="write the URDF (with loop-closure constraints) for a geometry")
+    p.add_argument("--out", metavar="FILE", help="output file (default: stdout)")
+    _add_geometry_args(p)
+    p.set_defaults(func=cmd_urdf)
+
+    p = sub.add_parser("reference-poses", help="regenerate the reference poses with MuJoCo (Table I)")
+    p.add_argument("--out", metavar="FILE", help="output YAML (default: stdout)")
+    p.set_defaults(func=cmd_reference_poses)
     return parser
 
 

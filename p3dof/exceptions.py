@@ -99,3 +99,18 @@ class InvalidInputError(P3dofError, ValueError):
         self.field = field
         self.value = value
         super().__init__(f"{field}={value!r}: {reason}")
+
+
+class DescriptionError(P3dofError):
+    """A robot description (URDF) is malformed for p3dof's purposes.
+
+    Raised for a malformed ``<constraint>`` element (unknown link, missing side, unsupported
+    type), a missing joint or frame. The message lists the valid alternatives where there are any.
+
+    Attributes:
+        element: Name of the offending element (constraint, link, joint), if known.
+    """
+
+    def __init__(self, message: str, element: str | None = None) -> None:
+        self.element = element
+        super().__init__(message)

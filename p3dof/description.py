@@ -1,0 +1,307 @@
+"""URDF generated from a :class:`~p3dof.geometry.PlatformGeometry`.
+
+The mechanism is a closed chain; URDF is a tree, so it is opened (see ``robot_description/README.md``):
+
+    base_link ─ motor{n} ─ crank{n} ─ knee{n} ─ rod{n} ─ rod{n}_tip          (n = 1, 2, 3)
+    rod1 ─ ball1_z ─ ball1_z_link ─ ball1_y ─ ball1_y_link ─ ball1_x ─ ball1_link ─ plate
+    plate ─ plate_c1, plate_c2, plate_c3, plate_center, seat
+
+Rods 2 and 3 are closed onto the plate by point constraints between ``rod{n}_tip`` and
+``plate_c{n}``, declared by robot-level URDF+ style elements::
+
+    <constraint name="loop2" type="position">
+      <predecessor link="rod2_tip"/>
+      <successor link="plate_c2"/>
+    </constraint>
+
+which stock parsers ignore and :mod:`p3dof.model` reads. All lengths in metres.
+
+Joint frames: the motor joint sits at A_n with rpy (0, 0, azimuth_n): its x axis points radially
+outwards, y along the leg-plane normal, z up. Motor and knee joints turn about +y, so the crank
+(along -x of its frame) rises for a positive angle and the joint angles equal the paper's theta_n1,
+theta_n2 exactly. The ball joint origin is rotated so that all three ball angles are 0 at home.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+from .geometry import TABLE_I, PlatformGeometry
+
+__all__ = ["MOTOR_34HS59", "SEAT_HEIGHT", "LinkMaterials", "MotorSpec", "generate_urdf"]
+
+SEAT_HEIGHT = 0.10
+"""Height of the ``seat`` frame (seat pan) above the plate centre [m]."""
+
+
+@dataclass(frozen=True)
+class MotorSpec:
+    """Figures of the drive motor written into the URDF ``<limit>``.
+
+    Attributes:
+        name: Motor model.
+        max_velocity: Max shaft speed [rad/s] (34HS59-5004D: usable to ~600 rpm unloaded; we use a
+            conservative 2 rev/s under load).
+        holding_torque: Holding torque [N m] (about 12 N m).
+        mass: Motor mass [kg].
+        steps_per_rev: Full steps per revolution (1.8 deg/step).
+    """
+
+    name: str = "34HS59-5004D"
+    max_velocity: float = 4.0 * math.pi
+    holding_torque: float = 12.0
+    mass: float = 5.4
+    steps_per_rev: int = 200
+
+
+MOTOR_34HS59 = MotorSpec()
+
+
+@dataclass(frozen=True)
+class LinkMaterials:
+    """Densities [kg/m^3] and payload for the inertial values."""
+
+    steel: float = 7850.0
+    aluminium: float = 2700.0
+    seat_mass: float = 15.0
+    driver_mass: float = 80.0
+    base_mass: float = 40.0
+
+
+def _fmt(v: float) -> str:
+    # shortest repr that round-trips exactly, so the URDF carries the geometry to the last bit
+    v = float(v)
+    if v == 0.0:
+        return "0"
+    s = repr(v)
+    return s[:-2] if s.endswith(".0") else s
+
+
+def _vec(*v: float) -> str:
+    return " ".join(_fmt(x) for x in v)
+
+
+def _origin(parent: ET.Element, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> None:
+    ET.SubElement(parent, "origin", xyz=_vec(*xyz), rpy=_vec(*rpy))
+
+
+def _box_inertia(m: float, a: float, b: float, c: float) -> tuple[float, float, float]:
+    return (m * (b * b + c * c) / 12.0, m * (a * a + c * c) / 12.0, m * (a * a + b * b) / 12.0)
+
+
+def _inertial(link: ET.Element, mass: float, com, diag) -> None:
+    inr = ET.SubElement(link, "inertial")
+    _origin(inr, com)
+    ET.SubElement(inr, "mass", value=_fmt(mass))
+    ET.SubElement(inr, "inertia", ixx=_fmt(diag[0]), iyy=_fmt(diag[1]), izz=_fmt(diag[2]), ixy="0", ixz="0", iyz="0")
+
+
+def _shape(link: ET.Element, kind: str, geom: dict, xyz=(0, 0, 0), rpy=(0, 0, 0), material: str | None = None):
+    for tag in ("visual", "collision"):
+        el = ET.SubElement(link, tag)
+        _origin(el, xyz, rpy)
+        g = ET.SubElement(el, "geometry")
+        ET.SubElement(g, kind, **{k: (_vec(*v) if isinstance(v, tuple) else _fmt(v)) for k, v in geom.items()})
+        if tag == "visual" and material:
+            ET.SubElement(el, "material", name=material)
+
+
+def _joint(robot, name, jtype, parent, child, xyz=(0, 0, 0), rpy=(0, 0, 0), axis=None, limit=None):
+    j = ET.SubElement(robot, "joint", name=name, type=jtype)
+    _origin(j, xyz, rpy)
+    ET.SubElement(j, "parent", link=parent)
+    ET.SubElement(j, "child", link=child)
+    if axis is not None:
+        ET.SubElement(j, "axis", xyz=_vec(*axis))
+    if limit is not None:
+        ET.SubElement(j, "limit", **{k: _fmt(v) for k, v in limit.items()})
+    return j
+
+
+def generate_urdf(
+    geometry: PlatformGeometry | None = None,
+    *,
+    motor: MotorSpec = MOTOR_34HS59,
+    materials: LinkMaterials | None = None,
+    name: str = "p3dof",
+    seat_height: float = SEAT_HEIGHT,
+) -> str:
+    """Build the URDF text of the platform.
+
+    Args:
+        geometry: Platform geometry (default Table I).
+        motor: Motor figures for the motor joints' ``<limit>``.
+        materials: Densities and payload masses for the inertial values.
+        name: Robot name.
+        seat_height: Height of the ``seat`` frame above the plate centre [m].
+
+    Returns:
+        The URDF as a string (deterministic: the same input gives the same bytes).
+    """
+    g = geometry if geometry is not None else TABLE_I
+    mat = materials if materials is not None else LinkMaterials()
+    robot = ET.Element("robot", name=name)
+    robot.append(ET.Comment(" Generated by p3dof.description.generate_urdf; do not edit by hand. "))
+    robot.append(
+        ET.Comment(
+            f" Geometry [m]: R={_fmt(g.R)} r={_fmt(g.r)} l1={_fmt(g.l1)} l2={_fmt(g.l2)} "
+            f"motor_limit={_fmt(g.motor_limit)} rad "
+        )
+    )
+    mj = ET.SubElement(robot, "mujoco")
+    # boundmass/boundinertia: MuJoCo needs a non-zero mass on moving bodies; the massless gimbal links
+    # of the ball joint get 1e-6 kg there only (Pinocchio reads them massless).
+    ET.SubElement(
+        mj,
+        "compiler",
+        fusestatic="false",
+        discardvisual="false",
+        inertiafromgeom="false",
+        boundmass="1e-6",
+        boundinertia="1e-10",
+    )
+    for mname, rgba in (
+        ("steel", "0.6 0.6 0.65 1"),
+        ("aluminium", "0.8 0.8 0.82 1"),
+        ("motor", "0.15 0.15 0.15 1"),
+        ("plate", "0.25 0.35 0.55 1"),
+        ("seat", "0.1 0.1 0.1 1"),
+        ("joint", "0.9 0.5 0.1 1"),
+    ):
+        m = ET.SubElement(robot, "material", name=mname)
+        ET.SubElement(m, "color", rgba=rgba)
+
+    # ------------------------------------------------------------------ base and motors
+    motor_height = 0.12  # motor axis above the floor [m]
+    base = ET.SubElement(robot, "link", name="base_link")
+    _inertial(base, mat.base_mass + 3 * motor.mass, (0, 0, -motor_height), _box_inertia(mat.base_mass, 0.7, 0.7, 0.02))
+    _shape(base, "cylinder", {"radius": g.R + 0.08, "length": 0.02}, xyz=(0, 0, -motor_height + 0.01), material="steel")
+    motor_size = 0.086  # NEMA 34 flange
+    for az in g.azimuths:
+        ca, sa = math.cos(az), math.sin(az)
+        # motor body behind the crank along the leg-plane normal, pedestal down to the base
+        _shape(
+            base,
+            "box",
+            {"size": (motor_size, 0.16, motor_size)},
+            xyz=(g.R * ca - 0.11 * sa, g.R * sa + 0.11 * ca, 0),
+            rpy=(0, 0, az),
+            material="motor",
+        )
+        _shape(
+            base,
+            "box",
+            {"size": (0.06, 0.06, motor_height - motor_size / 2)},
+            xyz=(g.R * ca - 0.11 * sa, g.R * sa + 0.11 * ca, -(motor_height + motor_size / 2) / 2),
+            rpy=(0, 0, az),
+            material="steel",
+        )
+
+    # ------------------------------------------------------------------------- legs
+    crank_w, crank_t = 0.04, 0.015
+    rod_radius = 0.012
+    crank_mass = mat.steel * g.l1 * crank_w * crank_t
+    rod_mass = mat.aluminium * math.pi * rod_radius**2 * g.l2
+    lim = g.motor_limit
+    for n, az in enumerate(g.azimuths, start=1):
+        A = (g.R * math.cos(az), g.R * math.sin(az), 0.0)
+        crank = ET.SubElement(robot, "link", name=f"crank{n}")
+        _inertial(crank, crank_mass, (-g.l1 / 2, 0, 0), _box_inertia(crank_mass, g.l1, crank_t, crank_w))
+        _shape(crank, "box", {"size": (g.l1, crank_t, crank_w)}, xyz=(-g.l1 / 2, 0, 0), material="steel")
+        _shape(crank, "cylinder", {"radius": 0.02, "length": 0.03}, rpy=(math.pi / 2, 0, 0), material="joint")
+        _joint(
+            robot,
+            f"motor{n}",
+            "revolute",
+            "base_link",
+            f"crank{n}",
+            xyz=A,
+            rpy=(0, 0, az),
+            axis=(0, 1, 0),
+            limit={"lower": -lim, "upper": lim, "velocity": motor.max_velocity, "effort": motor.holding_torque},
+        )
+        rod = ET.SubElement(robot, "link", name=f"rod{n}")
+        _inertial(rod, rod_mass, (-g.l2 / 2, 0, 0), _box_inertia(rod_mass, g.l2, 2 * rod_radius, 2 * rod_radius))
+        _shape(
+            rod,
+            "cylinder",
+            {"radius": rod_radius, "length": g.l2},
+            xyz=(-g.l2 / 2, 0, 0),
+            rpy=(0, math.pi / 2, 0),
+            material="aluminium",
+        )
+        _shape(rod, "cylinder", {"radius": 0.016, "length": 0.03}, rpy=(math.pi / 2, 0, 0), material="joint")
+        # Passive knee: the home branch has the knee angle in (0, pi).
+        _joint(
+            robot,
+            f"knee{n}",
+            "revolute",
+            f"crank{n}",
+            f"rod{n}",
+            xyz=(-g.l1, 0, 0),
+            axis=(0, 1, 0),
+            limit={"lower": 0.0, "upper": math.pi, "velocity": 100.0, "effort": 0.0},
+        )
+        tip = ET.SubElement(robot, "link", name=f"rod{n}_tip")
+        _shape(tip, "sphere", {"radius": 0.02}, material="joint")
+        _joint(robot, f"rod{n}_tip_joint", "fixed", f"rod{n}", f"rod{n}_tip", xyz=(-g.l2, 0, 0))
+
+    # -------------------------------------------------- ball joint on rod 1 and the plate
+    home_elev = g.home_knee_angle  # rod elevation at home (motor at 0)
+    ball_limit = {"lower": -math.pi / 2, "upper": math.pi / 2, "velocity": 100.0, "effort": 0.0}
+    parent = "rod1"
+    for k, (axis_name, axis) in enumerate((("z", (0, 0, 1)), ("y", (0, 1, 0)), ("x", (1, 0, 0)))):
+        child = f"ball1_{axis_name}_link" if k < 2 else "ball1_link"
+        ET.SubElement(robot, "link", name=child)  # massless gimbal link
+        _joint(
+            robot,
+            f"ball1_{axis_name}",
+            "revolute",
+            parent,
+            child,
+            xyz=(-g.l2, 0, 0) if k == 0 else (0, 0, 0),
+            rpy=(0, -home_elev, 0) if k == 0 else (0, 0, 0),
+            axis=axis,
+            limit=ball_limit,
+        )
+        parent = child
+    plate_radius = g.r + 0.04
+    plate_t = 0.012
+    plate_mass = mat.aluminium * math.pi * plate_radius**2 * plate_t
+    plate = ET.SubElement(robot, "link", name="plate")
+    _inertial(
+        plate,
+        plate_mass,
+        (0, 0, plate_t / 2),
+        (
+            plate_mass * (3 * plate_radius**2 + plate_t**2) / 12,
+            plate_mass * (3 * plate_radius**2 + plate_t**2) / 12,
+            plate_mass * plate_radius**2 / 2,
+        ),
+    )
+    _shape(plate, "cylinder", {"radius": plate_radius, "length": plate_t}, xyz=(0, 0, plate_t / 2), material="plate")
+    _joint(robot, "plate_mount", "fixed", "ball1_link", "plate", xyz=(-g.r, 0, 0))
+    for n, c in enumerate(g.plate_points(), start=1):
+        cl = ET.SubElement(robot, "link", name=f"plate_c{n}")
+        _shape(cl, "sphere", {"radius": 0.022}, material="joint")
+        _joint(robot, f"plate_c{n}_joint", "fixed", "plate", f"plate_c{n}", xyz=tuple(c))
+    ET.SubElement(robot, "link", name="plate_center")
+    _joint(robot, "plate_center_joint", "fixed", "plate", "plate_center")
+    seat = ET.SubElement(robot, "link", name="seat")
+    payload = mat.seat_mass + mat.driver_mass
+    # seat + driver: centre of mass about 0.30 m above the seat pan
+    _inertial(seat, payload, (0, 0, 0.30), _box_inertia(payload, 0.5, 0.5, 0.9))
+    _shape(seat, "box", {"size": (0.45, 0.45, 0.06)}, xyz=(0, 0, 0.03), material="seat")
+    _shape(seat, "box", {"size": (0.06, 0.45, 0.55)}, xyz=(-0.21, 0, 0.30), rpy=(0, -0.2, 0), material="seat")
+    _joint(robot, "seat_joint", "fixed", "plate", "seat", xyz=(0, 0, seat_height))
+
+    # ------------------------------------------------------------- loop closures (URDF+)
+    for n in (2, 3):
+        c = ET.SubElement(robot, "constraint", name=f"loop{n}", type="position")
+        ET.SubElement(c, "predecessor", link=f"rod{n}_tip")
+        ET.SubElement(c, "successor", link=f"plate_c{n}")
+
+    ET.indent(robot, space="  ")
+    return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
