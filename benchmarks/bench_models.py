@@ -39,25 +39,20 @@ def main() -> None:
             cm.calc(model, data, cd)
             cm.jacobian(model, data, cd)
 
-    print(f"Pinocchio FK + joint Jacobians + 2 closure Jacobians (raw calls): {_median(raw, 20000) * 1e6:7.2f} us")
-    print(
-        f"PinocchioModel.closure_and_jacobian (with numpy copies):         {_median(lambda: pm.closure_and_jacobian(q), 5000) * 1e6:7.2f} us"
-    )
-
     def mjk():
         mm.data.qpos[:] = q
         mujoco.mj_kinematics(mm.model, mm.data)
 
-    print(f"MuJoCo mj_kinematics:                                            {_median(mjk, 20000) * 1e6:7.2f} us")
-    print(
-        f"PinocchioModel.assemble (from home, homotopy):                  {_median(lambda: pm.assemble(sol.motor_angles), 200) * 1e3:7.2f} ms"
-    )
-    print(
-        f"PinocchioModel.assemble (warm start):                            {_median(lambda: pm.assemble(sol.motor_angles, q), 2000) * 1e6:7.2f} us"
-    )
-    print(
-        f"MujocoModel.assemble (from home, homotopy):                      {_median(lambda: mm.assemble(sol.motor_angles), 50) * 1e3:7.2f} ms"
-    )
+    rows = [
+        ("Pinocchio FK + joint Jacobians + 2 closure Jacobians (raw)", _median(raw, 20000), "us"),
+        ("PinocchioModel.closure_and_jacobian (numpy copies)", _median(lambda: pm.closure_and_jacobian(q), 5000), "us"),
+        ("MuJoCo mj_kinematics", _median(mjk, 20000), "us"),
+        ("PinocchioModel.assemble (from home, homotopy)", _median(lambda: pm.assemble(sol.motor_angles), 200), "ms"),
+        ("PinocchioModel.assemble (warm start)", _median(lambda: pm.assemble(sol.motor_angles, q), 2000), "us"),
+        ("MujocoModel.assemble (from home, homotopy)", _median(lambda: mm.assemble(sol.motor_angles), 50), "ms"),
+    ]
+    for label, t, unit in rows:
+        print(f"{label:<62s} {t * (1e6 if unit == 'us' else 1e3):8.2f} {unit}  (median)")
 
 
 if __name__ == "__main__":
