@@ -31,6 +31,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_kinematics.py
+	$(PY) benchmarks/bench_models.py
+	$(PY) -m solvers.benchmark
 
 clean:
 	rm -rf $(VENV) build *.egg-info

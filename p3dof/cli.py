@@ -83,9 +83,55 @@ def _print_table(motor, knee, pose: Pose, extra: dict | None = None) -> None:
         print(f"{k}: {v}")
 
 
+def _ik_with_solver(args, platform: Platform, target: Target) -> int:
+    import solvers
+
+    solver = solvers.create(args.solver, platform)
+    res = solver.solve(target)
+    if not res.converged and not args.saturate:
+        print(
+            f"p3dof: unreachable: solver {args.solver} stopped at the limits "
+            f"({', '.join(res.limited) or 'no limit active'}), task error "
+            f"heave {res.task_error[0] * 1e3:+.3f} mm, roll {math.degrees(res.task_error[1]):+.3f} deg, "
+            f"pitch {math.degrees(res.task_error[2]):+.3f} deg",
+            file=sys.stderr,
+        )
+        return 2
+    if args.json:
+        out = {
+            "solver": args.solver,
+            "motor_angles_deg": _deg_list(res.motor_angles),
+            "knee_angles_deg": _deg_list(res.knee_angles),
+            "pose": pose_json(res.pose),
+            "converged": res.converged,
+            "iterations": res.iterations,
+            "closure_residual_m": res.closure_residual,
+            "limited": list(res.limited),
+            "warnings": list(res.warnings),
+            "solve_time_s": res.solve_time,
+        }
+        print(json.dumps(out, indent=2))
+    else:
+        _print_table(
+            res.motor_angles,
+            res.knee_angles,
+            res.pose,
+            {
+                "solver": args.solver,
+                "converged": f"{res.converged} in {res.iterations} iterations",
+                "closure residual": f"{res.closure_residual:.2e} m",
+                **({"limited": ", ".join(res.limited)} if res.limited else {}),
+                **({"warnings": "; ".join(res.warnings)} if res.warnings else {}),
+            },
+        )
+    return 0
+
+
 def cmd_ik(args) -> int:
     platform = Platform(geometry_from_args(args))
     target = Target(args.heave / 1e3, math.radians(args.roll), math.radians(args.pitch))
+    if args.solver is not None:
+        return _ik_with_solver(args, platform, target)
     sol = platform.inverse(target, saturate=args.saturate)
     if args.json:
         out = {
@@ -187,6 +233,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--roll", type=float, default=0.0, metavar="DEG", help="roll [deg], + lowers right side")
     p.add_argument("--pitch", type=float, default=0.0, metavar="DEG", help="pitch [deg], + lowers nose")
     p.add_argument("--saturate", action="store_true", help="move an unreachable target into reach instead of failing")
+    p.add_argument(
+        "--solver",
+        metavar="NAME",
+        help="IK backend: closed-form, mink, newton, pinocchio-qp (default: the closed form directly)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     _add_geometry_args(p)
     p.set_defaults(func=cmd_ik)

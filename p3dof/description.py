@@ -42,15 +42,17 @@ class MotorSpec:
 
     Attributes:
         name: Motor model.
-        max_velocity: Max shaft speed [rad/s] (34HS59-5004D: usable to ~600 rpm unloaded; we use a
-            conservative 2 rev/s under load).
+        max_velocity: Max shaft speed [rad/s]. Default pi rad/s (180 deg/s): an UNO driving three
+            step/dir channels manages about 4000 steps/s in total, i.e. ~1333 steps/s per motor,
+            which at 1/8 microstepping (1600 steps/rev) is ~300 deg/s; 180 deg/s leaves margin
+            for acceleration ramps and the 34HS59-5004D's torque drop with speed.
         holding_torque: Holding torque [N m] (about 12 N m).
         mass: Motor mass [kg].
         steps_per_rev: Full steps per revolution (1.8 deg/step).
     """
 
     name: str = "34HS59-5004D"
-    max_velocity: float = 4.0 * math.pi
+    max_velocity: float = math.pi
     holding_torque: float = 12.0
     mass: float = 5.4
     steps_per_rev: int = 200

@@ -114,3 +114,58 @@ class DescriptionError(P3dofError):
     def __init__(self, message: str, element: str | None = None) -> None:
         self.element = element
         super().__init__(message)
+
+
+class SolverError(P3dofError):
+    """Root of the IK-solver errors (package ``solvers``)."""
+
+
+class UnknownSolverError(SolverError, ValueError):
+    """No solver of that name; ``available`` lists the registered ones."""
+
+    def __init__(self, name: str, available: list[str]) -> None:
+        self.name = name
+        self.available = list(available)
+        super().__init__(f"unknown solver {name!r}; available: {', '.join(self.available)}")
+
+
+class InvalidOptionError(SolverError, ValueError):
+    """An option a solver does not know, or a bad value; ``valid`` lists the known options."""
+
+    def __init__(self, solver: str, option: str, valid: list[str], reason: str | None = None) -> None:
+        self.solver = solver
+        self.option = option
+        self.valid = list(valid)
+        why = reason or "unknown option"
+        super().__init__(f"solver {solver!r}: {why} {option!r}; valid options: {', '.join(self.valid)}")
+
+
+class QPError(SolverError):
+    """The QP backend failed (status and backend name kept as attributes)."""
+
+    def __init__(self, backend: str, status: str) -> None:
+        self.backend = backend
+        self.status = status
+        super().__init__(f"QP backend {backend} failed: {status}")
+
+
+class PassiveJointError(SolverError):
+    """A solution needs a knee angle or rod-end misalignment outside the configured range.
+
+    Attributes:
+        joint: e.g. ``"knee2"`` or ``"rod_end3"``.
+        value: The needed angle [rad].
+        lower, upper: The allowed range [rad].
+    """
+
+    def __init__(self, joint: str, value: float, lower: float, upper: float) -> None:
+        self.joint = joint
+        self.value = value
+        self.lower = lower
+        self.upper = upper
+        import math
+
+        super().__init__(
+            f"{joint} would need {math.degrees(value):.2f} deg, allowed "
+            f"[{math.degrees(lower):.1f}, {math.degrees(upper):.1f}] deg"
+        )

@@ -497,6 +497,24 @@ class Platform:
         roll, pitch, yaw = euler_zyx(Rm)
         return Pose(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw, float(p[2] - self.home_height))
 
+    def rod_end_misalignment(self, motor_angles, knee_angles, plate_rotation) -> np.ndarray:
+        """Rotation of each rod end (ball joint C_n) away from its home orientation [rad], (3,).
+
+        The relative rotation between rod n (frame Rz(azimuth) Ry(theta_n1 + theta_n2)) and the
+        plate, compared with the same relative rotation at home; the angle of the difference is
+        what a rod-end bearing must accommodate.
+        """
+        m = np.asarray(motor_angles, float)
+        k = np.asarray(knee_angles, float)
+        e0 = self.geometry.home_knee_angle
+        out = np.empty(3)
+        for n, az in enumerate(self.geometry.azimuths):
+            R_rod = rotation_zyx(0.0, m[n] + k[n], az)
+            R_rod0 = rotation_zyx(0.0, e0, az)
+            D = (R_rod0.T @ np.eye(3)).T @ (R_rod.T @ plate_rotation)
+            out[n] = math.acos(max(-1.0, min(1.0, (np.trace(D) - 1.0) / 2.0)))
+        return out
+
     def closure_residuals(self, motor_angles, knee_angles) -> np.ndarray:
         """Eq. (13) residuals |C_iC_j| - sqrt(3) r for pairs (1,2), (1,3), (3,2) [m]."""
         _, C = self.leg_points(motor_angles, knee_angles)

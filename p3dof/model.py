@@ -24,12 +24,14 @@ from .kinematics import Pose, euler_zyx
 
 __all__ = [
     "BALL_JOINTS",
+    "JOINT_NAMES",
     "KNEE_JOINTS",
     "MOTOR_JOINTS",
     "PASSIVE_JOINTS",
     "LoopConstraint",
     "MujocoModel",
     "PinocchioModel",
+    "joint_configuration",
     "parse_constraints",
 ]
 
@@ -38,6 +40,28 @@ KNEE_JOINTS = ("knee1", "knee2", "knee3")
 BALL_JOINTS = ("ball1_z", "ball1_y", "ball1_x")
 PASSIVE_JOINTS = KNEE_JOINTS + BALL_JOINTS
 SUPPORTED_CONSTRAINT_TYPES = ("position",)
+JOINT_NAMES = ("motor1", "knee1", "ball1_z", "ball1_y", "ball1_x", "motor2", "knee2", "motor3", "knee3")
+"""Joint order of q in both engines (depth-first over the generated URDF)."""
+
+
+def joint_configuration(geometry: PlatformGeometry, motor_angles, knee_angles, plate_rotation) -> np.ndarray:
+    """Full joint vector q (order :data:`JOINT_NAMES`) from motor and knee angles and the plate
+    orientation, with the ball angles computed analytically (no engine needed).
+
+    The ball's zero frame is Rz(azimuth_1) Ry(theta_11 + theta_12 - home elevation); the ball
+    angles (z, y, x) are the Z-Y-X Euler angles of the plate relative to it.
+    """
+    m = np.asarray(motor_angles, float)
+    k = np.asarray(knee_angles, float)
+    from .kinematics import rotation_zyx
+
+    R0 = rotation_zyx(0.0, m[0] + k[0] - geometry.home_knee_angle, geometry.azimuths[0])
+    c, b, a = euler_zyx(R0.T @ np.asarray(plate_rotation, float))
+    q = np.empty(9)
+    q[[0, 5, 7]] = m
+    q[[1, 6, 8]] = k
+    q[2:5] = (a, b, c)
+    return q
 
 
 @dataclass(frozen=True)

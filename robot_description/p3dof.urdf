@@ -159,7 +159,7 @@
     <parent link="base_link" />
     <child link="crank1" />
     <axis xyz="0 1 0" />
-    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="12.566370614359172" effort="12" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="12" />
   </joint>
   <link name="rod1">
     <inertial>
@@ -259,7 +259,7 @@
     <parent link="base_link" />
     <child link="crank2" />
     <axis xyz="0 1 0" />
-    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="12.566370614359172" effort="12" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="12" />
   </joint>
   <link name="rod2">
     <inertial>
@@ -359,7 +359,7 @@
     <parent link="base_link" />
     <child link="crank3" />
     <axis xyz="0 1 0" />
-    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="12.566370614359172" effort="12" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="12" />
   </joint>
   <link name="rod3">
     <inertial>

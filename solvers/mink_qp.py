@@ -1,0 +1,170 @@
+"""``mink``: QP differential IK on the MuJoCo model with mink.
+
+* task: :class:`HeaveRollPitchTask`, a custom ``mink.Task`` whose error is exactly heave, roll,
+  pitch as p3dof defines them (mink's ``FrameTask`` per-axis costs would act along the plate's own
+  tilted axes);
+* loop closures: ``mink.EqualityConstraintTask`` passed as ``constraints=`` (hard equalities);
+* +-45 deg: ``mink.ConfigurationLimit`` (also the knees' and ball's URDF ranges);
+* step-rate: ``mink.VelocityLimit`` on the motors (MuJoCo does not import the URDF velocity);
+* optional acceleration: :class:`MotorAccelerationLimit`, a ``mink.Limit``.
+
+QP solver OSQP by default (through qpsolvers); ``qp_solver="daqp"`` selects daqp.
+After each step the passive joints are projected back onto the closures with MuJoCo's own
+``efc_pos``/``efc_J`` (Gauss-Newton, motors fixed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from p3dof.exceptions import InvalidOptionError, QPError
+from p3dof.kinematics import Target
+from p3dof.model import JOINT_NAMES, MOTOR_JOINTS, MujocoModel
+
+from .base import MOTOR_Q, Solver
+from .task import task_error, task_jacobian
+
+
+def _mink():
+    import warnings
+
+    import mink
+    from qpsolvers.warnings import SparseConversionWarning
+
+    # mink hands dense matrices to qpsolvers, which converts them for OSQP and warns every call.
+    warnings.filterwarnings("ignore", category=SparseConversionWarning)
+    # qpsolvers calls osqp.solve() without raise_error; OSQP announces a future default change.
+    warnings.filterwarnings("ignore", message="The default value of raise_error", category=PendingDeprecationWarning)
+    return mink
+
+
+def _make_task_class():
+    mink = _mink()
+    import mujoco
+
+    class _HeaveRollPitchTask(mink.Task):
+        """Exact heave/roll/pitch of body ``plate`` (world z and Z-Y-X Euler roll, pitch)."""
+
+        def __init__(self, model, home_height: float, cost=(1.0, 1.0, 1.0), gain: float = 1.0):
+            super().__init__(cost=np.asarray(cost, float), gain=gain)
+            self.body = model.body("plate").id
+            self.home_height = home_height
+            self.target = Target()
+            self._jp = np.zeros((3, model.nv))
+            self._jr = np.zeros((3, model.nv))
+
+        def set_target(self, target: Target) -> None:
+            self.target = target
+
+        def compute_error(self, configuration) -> np.ndarray:
+            d = configuration.data
+            R = d.xmat[self.body].reshape(3, 3)
+            return task_error(R, d.xpos[self.body][2], self.home_height, self.target)
+
+        def compute_jacobian(self, configuration) -> np.ndarray:
+            m, d = configuration.model, configuration.data
+            mujoco.mj_jacBody(m, d, self._jp, self._jr, self.body)
+            return task_jacobian(d.xmat[self.body].reshape(3, 3), self._jp, self._jr)
+
+    class _MotorAccelerationLimit(mink.Limit):
+        """|dq_motor / dt - v_prev| <= a_max dt, as G dq <= h."""
+
+        def __init__(self, model, indices, a_max: float):
+            self.indices = np.asarray(indices)
+            self.a_max = a_max
+            self.v_prev = np.zeros(len(indices))
+            self.P = np.eye(model.nv)[self.indices]
+
+        def compute_qp_inequalities(self, configuration, dt):
+            G = np.vstack([self.P, -self.P])
+            h = np.r_[(self.v_prev + self.a_max * dt) * dt, -(self.v_prev - self.a_max * dt) * dt]
+            return mink.limits.Constraint(G=G, h=h)
+
+    return _HeaveRollPitchTask, _MotorAccelerationLimit
+
+
+class MinkSolver(Solver):
+    name = "mink"
+    OPTIONS = {"qp_solver": "osqp", "damping": 1e-10, "eps": 1e-9}
+
+    def _setup(self) -> None:
+        mink = _mink()
+        import mujoco
+
+        self._mj = mujoco
+        qp = self.options["qp_solver"]
+        import qpsolvers
+
+        if qp not in qpsolvers.available_solvers:
+            raise InvalidOptionError(
+                self.name, "qp_solver", list(qpsolvers.available_solvers), f"QP solver {qp!r} not installed for"
+            )
+        g = self.platform.geometry
+        self.mjm = MujocoModel(g, g)
+        model = self.mjm.model
+        model.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+        if tuple(self.mjm.joint_names) != JOINT_NAMES:
+            raise RuntimeError("MuJoCo joint order differs from JOINT_NAMES")
+        self.cfg = mink.Configuration(model)
+        TaskCls, AccCls = _make_task_class()
+        self.task = TaskCls(model, g.home_height)
+        self.closure = mink.EqualityConstraintTask(model, cost=1.0)
+        self.config_limit = mink.ConfigurationLimit(model, gain=1.0)
+        self.rate_limit = mink.VelocityLimit(model, {j: self.max_rate for j in MOTOR_JOINTS})
+        self.acc_limit = AccCls(model, MOTOR_Q, self.max_accel) if self.max_accel is not None else None
+        self._kw = {}
+        if qp == "osqp":
+            eps = float(self.options["eps"])
+            self._kw = {"eps_abs": eps, "eps_rel": eps, "polishing": True, "max_iter": 20000}
+
+    def _on_reset(self) -> None:
+        self.cfg.update(self._q)
+        if self.acc_limit is not None:
+            self.acc_limit.v_prev = self._v.copy()
+
+    def _propose(self, target: Target, dt: float, lo, hi):
+        mink = _mink()
+        self.task.set_target(target)
+        limits = [self.config_limit]
+        step_dt = dt
+        if math.isfinite(dt):
+            limits.append(self.rate_limit)
+            if self.acc_limit is not None:
+                limits.append(self.acc_limit)
+        else:
+            step_dt = 1.0
+        try:
+            v = mink.solve_ik(
+                self.cfg,
+                [self.task],
+                step_dt,
+                self.options["qp_solver"],
+                damping=float(self.options["damping"]),
+                limits=limits,
+                constraints=[self.closure],
+                **self._kw,
+            )
+        except mink.NoSolutionFound as e:
+            raise QPError(f"mink/{self.options['qp_solver']}", str(e)) from None
+        return self.cfg.integrate(v, step_dt), 1
+
+    def _project(self, q: np.ndarray) -> np.ndarray:
+        """Close the loops with MuJoCo's efc_pos/efc_J, passive joints only."""
+        mj = self._mj
+        model, data = self.cfg.model, self.cfg.data
+        q = q.copy()
+        free = np.setdiff1d(np.arange(model.nv), MOTOR_Q)
+        for _ in range(20):
+            data.qpos[:] = q
+            mj.mj_kinematics(model, data)
+            mj.mj_comPos(model, data)
+            mj.mj_makeConstraint(model, data)
+            rows = data.efc_type[: data.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY
+            r = data.efc_pos[: data.nefc][rows]
+            if np.max(np.abs(r)) <= 1e-13:
+                break
+            J = data.efc_J[: data.nefc * model.nv].reshape(data.nefc, model.nv)[rows][:, free]
+            q[free] += np.linalg.lstsq(J, -r, rcond=None)[0]
+        return q
