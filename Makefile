@@ -12,10 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-## demo: set up and run the main job on the bundled defaults
+## demo: set up and run the main job on the bundled defaults (50 s session -> plots in demo-out/)
 demo: $(STAMP)
-	$(VENV)/bin/p3dof ik --heave 20 --roll 5 --pitch -4
-	$(VENV)/bin/p3dof fk --motors 10 -5 15
+	$(VENV)/bin/p3dof demo --out demo-out
 
 ## test: set up, lint, and run the test suite (slow suites excluded)
 test: $(STAMP)

@@ -221,6 +221,138 @@ def cmd_reference_poses(args) -> int:
     return 0
 
 
+def _print_summary(summary: dict) -> None:
+    print("p3dof run summary")
+    print(
+        f"  source {summary['source']} -> solver {summary['solver']} -> {summary['sink']} at {summary['rate_hz']:g} Hz"
+    )
+    print(f"  samples: {summary['samples']} control ticks ({summary['active_samples']} driven by telemetry)")
+    tel = summary["telemetry"]
+    rej = ", ".join(f"{k} {v}" for k, v in tel["rejected"].items()) or "none"
+    print(f"  telemetry: {tel['accepted']} accepted of {tel['received']} received; rejected: {rej}")
+    for name, mm in summary.get("motors_deg", {}).items():
+        print(f"  {name}: min {mm['min']:+7.2f} deg  max {mm['max']:+7.2f} deg")
+    print(f"  saturated samples (soft-limited into the workspace): {summary['samples_saturated']}")
+    print(f"  limit violations: {summary['limit_violations']}   rate violations: {summary['rate_violations']}")
+    print(f"  watchdog trips: {summary['watchdog_trips']}   overruns: {summary['overruns']}")
+    print(
+        f"  loop latency p50 {summary['latency_ms_p50']:.3f} ms, p99 {summary['latency_ms_p99']:.3f} ms; "
+        f"real-time factor {summary['real_time_factor']:.1f}x ({summary['sim_time_s']:.2f} s in {summary['wall_time_s']:.2f} s)"
+    )
+    if "tracking_rms_deg" in summary:
+        print(
+            f"  stepper tracking RMS error {summary['tracking_rms_deg']:.3f} deg with gain k = {summary['motor_gain_k']:g}"
+        )
+    if "gain_k_rms_deg" in summary:
+        study = ", ".join(f"k={k}: {v:.3f}" for k, v in summary["gain_k_rms_deg"].items())
+        print(f"  gain k study (RMS tracking error, deg): {study}")
+    for f in summary.get("files", []):
+        print(f"  wrote {f}")
+
+
+def _run_pipeline(args, source_url: str, offline: bool) -> int:
+    from .cueing import load_profile
+    from .pipeline import Pipeline, SimulatedMotors, gain_study, write_outputs
+    from .telemetry import open_source
+
+    profile = load_profile(args.profile)
+    source = open_source(source_url)
+    sink = SimulatedMotors()
+    device = getattr(args, "device", None)
+    if device:
+        from .driver import DeviceSink
+
+        sink = DeviceSink(device)
+    pipe = Pipeline(source, sink, solver=args.solver, profile=profile, rate=args.rate)
+    if offline and source.replay and not device:
+        report = pipe.run_offline(duration=args.duration, progress=not args.json)
+    else:
+        report = pipe.run_realtime(duration=args.duration)
+    summary = report.stats
+    if sink is not None and hasattr(sink, "stats"):
+        summary["device"] = sink.stats()
+    if args.out:
+        files = write_outputs(report, args.out, pipe.limit, pipe.k)
+        summary["files"] = [str(f) for f in files]
+    if offline:
+        summary["gain_k_rms_deg"] = gain_study(report, limit=pipe.limit, max_rate=pipe.max_rate)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=float))
+    else:
+        _print_summary(summary)
+    bad = summary["limit_violations"] + summary["rate_violations"]
+    return 3 if bad else 0
+
+
+def cmd_demo(args) -> int:
+    return _run_pipeline(args, "sample", offline=True)
+
+
+def cmd_run(args) -> int:
+    return _run_pipeline(args, args.source, offline=False)
+
+
+def cmd_record(args) -> int:
+    import time as _time
+
+    from .telemetry import open_source, write_recording
+
+    src = open_source(args.source)
+    samples = []
+    t0 = _time.monotonic()
+    try:
+        with src:
+            while args.duration is None or _time.monotonic() - t0 < args.duration:
+                samples.extend(src.poll(_time.monotonic() - t0))
+                if src.replay and src.exhausted:
+                    break
+                _time.sleep(0.001)
+    except KeyboardInterrupt:
+        pass
+    n = write_recording(args.out, samples, comment=f"recorded from {args.source}")
+    rej = src.stats.rejected_total
+    print(f"wrote {args.out}: {n} samples ({rej} rejected)", file=sys.stderr)
+    return 0
+
+
+def cmd_fake_ac(args) -> int:
+    import time as _time
+
+    from .telemetry.fake_ac import FakeACServer
+
+    srv = FakeACServer(args.host, args.port, rate=args.rate)
+    print(f"fake Assetto Corsa server replaying the bundled session at {args.rate:g} Hz; connect with:", flush=True)
+    print(f"  p3dof run --source {srv.url}", flush=True)
+    srv.start()
+    try:
+        while True:
+            _time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        srv.stop()
+    return 0
+
+
+def _add_run_args(p, with_source: bool) -> None:
+    if with_source:
+        p.add_argument(
+            "--source",
+            required=True,
+            metavar="URL",
+            help="sample | file://PATH | ac-udp://HOST:9996 | ac-shm:// | forza://:5300 | outsim://:4123",
+        )
+        p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    else:
+        p.add_argument("--duration", type=float, metavar="S", help="replay only the first S seconds")
+    p.add_argument("--device", metavar="URL", help="send to a device (serial path, socket://HOST:PORT, loop://)")
+    p.add_argument("--solver", default="closed-form", metavar="NAME", help="IK backend (default closed-form)")
+    p.add_argument("--profile", metavar="FILE", help="cueing profile TOML (default: bundled)")
+    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control rate [Hz] (default 100)")
+    p.add_argument("--out", metavar="DIR", help="write motors.csv and the figures here")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="p3dof", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -259,6 +391,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_geometry_args(p)
     p.set_defaults(func=cmd_urdf)
 
+    p = sub.add_parser("demo", help="replay the bundled 50 s session through the whole pipeline (simulated motors)")
+    _add_run_args(p, with_source=False)
+    p.set_defaults(func=cmd_demo, out_default="demo-out")
+
+    p = sub.add_parser("run", help="live: telemetry source -> cueing -> IK -> motors (Ctrl-C parks)")
+    _add_run_args(p, with_source=True)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("record", help="record a telemetry source to a CSV recording")
+    p.add_argument("--source", required=True, metavar="URL", help="any source URL (see `p3dof run --help`)")
+    p.add_argument("--out", required=True, metavar="FILE", help="output CSV (.csv or .csv.gz)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("fake-ac", help="a fake Assetto Corsa UDP telemetry server (replays the bundled session)")
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=9996, help="UDP port (default 9996)")
+    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="packet rate [Hz]")
+    p.set_defaults(func=cmd_fake_ac)
+
     p = sub.add_parser("reference-poses", help="regenerate the reference poses with MuJoCo (Table I)")
     p.add_argument("--out", metavar="FILE", help="output YAML (default: stdout)")
     p.set_defaults(func=cmd_reference_poses)
@@ -271,6 +423,8 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
+    if getattr(args, "out_default", None) and not args.out:
+        args.out = args.out_default
     try:
         return int(args.func(args) or 0)
     except UnreachableError as e:

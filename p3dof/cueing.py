@@ -1,0 +1,327 @@
+"""Motion cueing: car telemetry -> platform target (heave, roll, pitch), kept inside the workspace.
+
+Classical washout (Reid & Nahon 1985), three channels:
+
+1. heave: vertical acceleration through a 3rd-order washout to a displacement that returns to zero;
+2. tilt coordination: low-passed longitudinal/lateral acceleration -> pitch/roll = asin(a/g),
+   rate-limited so the tilt itself is not felt;
+3. rotational: the onset of the car's body roll/pitch (high-passed rates, integrated).
+
+Filters are continuous-time transfer functions discretised with the bilinear (Tustin) transform for
+whatever step they are called with (coefficients are recomputed when ``dt`` changes), so the same
+profile behaves the same at 100 Hz or 1 kHz.
+
+Then the target is rotated about the chosen point on the plate normal and soft-limited into the
+*reachable* workspace (:class:`WorkspaceLimiter`).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import InvalidInputError
+from .kinematics import Platform, Target
+from .telemetry.sample import TelemetrySample
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+G = 9.80665
+DEFAULT_PROFILE_PATH = Path(__file__).resolve().parent / "data" / "default_profile.toml"
+
+__all__ = [
+    "HeaveSettings",
+    "MotionCueing",
+    "PlatformSettings",
+    "Profile",
+    "RateLimiter",
+    "RotationSettings",
+    "TiltSettings",
+    "TransferFunction",
+    "WorkspaceLimiter",
+    "load_profile",
+]
+
+
+# ============================================================================= filters
+class TransferFunction:
+    """A continuous SISO transfer function b(s)/a(s) run in discrete time (Tustin, any dt).
+
+    Args:
+        b, a: Polynomial coefficients in s, highest power first (len(b) <= len(a)).
+    """
+
+    def __init__(self, b, a) -> None:
+        self.b = np.atleast_1d(np.asarray(b, float))
+        self.a = np.atleast_1d(np.asarray(a, float))
+        self.n = len(self.a) - 1
+        self.b = np.r_[np.zeros(self.n + 1 - len(self.b)), self.b]
+        self._dt = None
+        self.reset()
+
+    def reset(self) -> None:
+        self._x = np.zeros(self.n)  # past inputs
+        self._y = np.zeros(self.n)  # past outputs
+
+    def _discretise(self, dt: float) -> None:
+        # substitute s = (2/dt)(1 - z^-1)/(1 + z^-1); multiply through by (1 + z^-1)^n
+        n, k = self.n, 2.0 / dt
+        num = np.zeros(n + 1)
+        den = np.zeros(n + 1)
+        for i in range(n + 1):  # coefficient of s^(n-i)
+            p = n - i
+            poly = np.array([1.0])
+            for _ in range(p):
+                poly = np.convolve(poly, [k, -k])
+            for _ in range(n - p):
+                poly = np.convolve(poly, [1.0, 1.0])
+            num += self.b[i] * poly
+            den += self.a[i] * poly
+        self._bd = num / den[0]
+        self._ad = den / den[0]
+        self._dt = dt
+
+    def __call__(self, u: float, dt: float) -> float:
+        if self._dt is None or abs(dt - self._dt) > 1e-9 * max(dt, 1e-12):
+            self._discretise(dt)
+        y = self._bd[0] * u + self._bd[1:] @ self._x - self._ad[1:] @ self._y
+        if self.n:
+            self._x = np.r_[u, self._x[:-1]]
+            self._y = np.r_[y, self._y[:-1]]
+        return float(y)
+
+
+class RateLimiter:
+    """Limits how fast a signal may change [units/s]."""
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+        self.y = 0.0
+
+    def reset(self, y: float = 0.0) -> None:
+        self.y = y
+
+    def __call__(self, u: float, dt: float) -> float:
+        step = self.rate * dt
+        self.y += min(step, max(-step, u - self.y))
+        return self.y
+
+
+# ============================================================================= profile
+@dataclass
+class HeaveSettings:
+    gain: float = 1.0
+    invert: bool = False
+    hp_omega_radps: float = 2.5
+    hp_zeta: float = 1.0
+    hp_omega_b_radps: float = 1.0
+    input_limit_mps2: float = 15.0
+
+
+@dataclass
+class TiltSettings:
+    gain_pitch: float = 1.0
+    gain_roll: float = 1.0
+    invert_pitch: bool = False
+    invert_roll: bool = False
+    lp_omega_radps: float = 5.0
+    lp_zeta: float = 1.0
+    max_tilt_deg: float = 12.0
+    rate_limit_deg_s: float = 5.0
+
+
+@dataclass
+class RotationSettings:
+    gain_roll: float = 1.0
+    gain_pitch: float = 1.0
+    hp_omega_radps: float = 1.0
+
+
+@dataclass
+class PlatformSettings:
+    rotation_center_height_m: float = 0.0
+    soft_knee: float = 0.7
+    soft_margin: float = 0.02
+    motor_gain_k: float = 0.0
+
+
+@dataclass
+class Profile:
+    """A cueing profile (TOML sections [heave], [tilt], [rotation], [platform])."""
+
+    heave: HeaveSettings = field(default_factory=HeaveSettings)
+    tilt: TiltSettings = field(default_factory=TiltSettings)
+    rotation: RotationSettings = field(default_factory=RotationSettings)
+    platform: PlatformSettings = field(default_factory=PlatformSettings)
+
+
+_SECTIONS = {"heave": HeaveSettings, "tilt": TiltSettings, "rotation": RotationSettings, "platform": PlatformSettings}
+
+
+def load_profile(path: str | Path | None = None) -> Profile:
+    """Read a TOML profile; missing keys take the defaults.
+
+    Raises:
+        InvalidInputError: Unknown section or key (the message lists the valid ones), or a value of
+            the wrong type / non-finite.
+    """
+    data = tomllib.loads(Path(path or DEFAULT_PROFILE_PATH).read_text())
+    prof = Profile()
+    for sec, content in data.items():
+        if sec not in _SECTIONS:
+            raise InvalidInputError(f"[{sec}]", sec, f"unknown profile section; valid: {', '.join(_SECTIONS)}")
+        obj = getattr(prof, sec)
+        valid = {f.name: f for f in fields(obj)}
+        for key, val in content.items():
+            if key not in valid:
+                raise InvalidInputError(f"{sec}.{key}", val, f"unknown key; valid: {', '.join(valid)}")
+            default = getattr(obj, key)
+            if isinstance(default, bool):
+                if not isinstance(val, bool):
+                    raise InvalidInputError(f"{sec}.{key}", val, "must be true or false")
+            else:
+                if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+                    raise InvalidInputError(f"{sec}.{key}", val, "must be a finite number")
+                val = float(val)
+            setattr(obj, key, val)
+    p = prof.platform
+    if not 0.0 < p.soft_knee < 1.0 - p.soft_margin < 1.0:
+        raise InvalidInputError("platform.soft_knee", p.soft_knee, "need 0 < soft_knee < 1 - soft_margin < 1")
+    return prof
+
+
+# ============================================================================ limiter
+class WorkspaceLimiter:
+    """Smooth soft limit of a target into the reachable workspace.
+
+    Along the ray from home through the target, let ``u`` be the target's fraction of the distance
+    to the workspace edge. ``u <= knee`` passes unchanged; beyond, ``u`` is compressed by
+    ``knee + (L - knee) tanh((u - knee)/(L - knee))`` with ``L = 1 - margin`` — C1-smooth, monotone,
+    and always strictly inside.
+
+    The edge along a direction is found with three vectorised closed-form batches on a grid that
+    depends only on the direction (in units of :attr:`SCALE`), so one ray always gets the same edge
+    and the output is exactly monotone along it; resolution ~1e-4 of the edge distance.
+    """
+
+    SCALE = np.array([0.1, 0.5, 0.5])
+    """Normalisation of (heave [m], roll [rad], pitch [rad]) for the search grid."""
+
+    def __init__(self, platform: Platform, knee: float = 0.7, margin: float = 0.02) -> None:
+        self.platform = platform
+        self.knee = knee
+        self.L = 1.0 - margin
+        self._grid = np.linspace(0.0, 2.0, 33)[1:]
+
+    def _reachable(self, pts: np.ndarray) -> np.ndarray:
+        return self.platform.inverse_batch(pts[:, 0], pts[:, 1], pts[:, 2]).reachable
+
+    def edge_distance(self, direction: np.ndarray) -> float:
+        """Normalised distance from home to the workspace edge along a unit ``direction``."""
+        n = direction * self.SCALE
+        lam = self._grid
+        lo = 0.0
+        for _ in range(3):
+            ok = self._reachable(lam[:, None] * n[None, :])
+            if ok.all():
+                return float(lam[-1])
+            i = int(np.argmin(ok))
+            lo = float(lam[i - 1]) if i > 0 else lo
+            hi = float(lam[i])
+            lam = np.linspace(lo, hi, 27)[1:-1]
+        return lo
+
+    def edge_fraction(self, target: Target) -> float:
+        """``u``: 0 at home, 1 on the workspace edge along the ray (> 1 outside)."""
+        a = target.as_array() / self.SCALE
+        r = float(np.linalg.norm(a))
+        if r == 0.0:
+            return 0.0
+        e = self.edge_distance(a / r)
+        return math.inf if e <= 0.0 else r / e
+
+    def __call__(self, target: Target) -> tuple[Target, bool]:
+        """(limited target, whether it was compressed)."""
+        a = target.as_array()
+        if not a.any() or self._reachable((a / self.knee)[None, :])[0]:
+            return target, False  # within the knee: untouched
+        u = self.edge_fraction(target)
+        if u <= self.knee:
+            return target, False
+        k, L = self.knee, self.L
+        limited = target.scaled((k + (L - k) * math.tanh((u - k) / (L - k))) / u) if math.isfinite(u) else Target()
+        try:
+            self.platform.inverse(limited)
+        except Exception:  # pathological edge (non-star-shaped): fall back to the exact saturation
+            limited = self.platform.inverse(limited, saturate=True).target
+        return limited, True
+
+
+# ============================================================================ cueing
+class MotionCueing:
+    """Classical washout from :class:`TelemetrySample` to :class:`Target`.
+
+    Args:
+        profile: Settings (default: ``load_profile()``).
+    """
+
+    def __init__(self, profile: Profile | None = None) -> None:
+        self.profile = profile if profile is not None else load_profile()
+        h, t, r = self.profile.heave, self.profile.tilt, self.profile.rotation
+        w, z, wb = h.hp_omega_radps, h.hp_zeta, h.hp_omega_b_radps
+        # heave displacement = s / ((s^2 + 2 z w s + w^2)(s + wb)) * a
+        self.heave_tf = TransferFunction([1.0, 0.0], np.convolve([1.0, 2 * z * w, w * w], [1.0, wb]))
+        lw, lz = t.lp_omega_radps, t.lp_zeta
+        self.lp_x = TransferFunction([lw * lw], [1.0, 2 * lz * lw, lw * lw])
+        self.lp_y = TransferFunction([lw * lw], [1.0, 2 * lz * lw, lw * lw])
+        self.tilt_rate_pitch = RateLimiter(math.radians(t.rate_limit_deg_s))
+        self.tilt_rate_roll = RateLimiter(math.radians(t.rate_limit_deg_s))
+        # rotational: angle = 1/(s + w) * rate  (high-passed rate, integrated)
+        self.rot_roll = TransferFunction([1.0], [1.0, r.hp_omega_radps])
+        self.rot_pitch = TransferFunction([1.0], [1.0, r.hp_omega_radps])
+        self.last: dict[str, float] = {}
+
+    def reset(self) -> None:
+        for f in (self.heave_tf, self.lp_x, self.lp_y, self.rot_roll, self.rot_pitch):
+            f.reset()
+        self.tilt_rate_pitch.reset()
+        self.tilt_rate_roll.reset()
+
+    def update(self, s: TelemetrySample, dt: float) -> Target:
+        """Advance the filters by ``dt`` [s] with sample ``s``; return the (unlimited) target."""
+        if not (math.isfinite(dt) and dt > 0):
+            raise InvalidInputError("dt", dt, "must be a positive finite time step [s]")
+        h, t, r, p = self.profile.heave, self.profile.tilt, self.profile.rotation, self.profile.platform
+        ax, ay, az = s.accel
+        lim = h.input_limit_mps2
+        heave = h.gain * self.heave_tf(max(-lim, min(lim, az)), dt) * (-1 if h.invert else 1)
+        max_tilt = math.radians(t.max_tilt_deg)
+
+        def tilt(a):
+            return math.asin(max(-1.0, min(1.0, a / G)))
+
+        # braking (ax < 0) lowers the nose (+pitch); left turn (ay > 0) lowers the right side (+roll)
+        pitch_t = -t.gain_pitch * tilt(self.lp_x(ax, dt)) * (-1 if t.invert_pitch else 1)
+        roll_t = t.gain_roll * tilt(self.lp_y(ay, dt)) * (-1 if t.invert_roll else 1)
+        pitch_t = self.tilt_rate_pitch(max(-max_tilt, min(max_tilt, pitch_t)), dt)
+        roll_t = self.tilt_rate_roll(max(-max_tilt, min(max_tilt, roll_t)), dt)
+        roll_r = r.gain_roll * self.rot_roll(s.angular_velocity[0], dt)
+        pitch_r = r.gain_pitch * self.rot_pitch(s.angular_velocity[1], dt)
+        roll, pitch = roll_t + roll_r, pitch_t + pitch_r
+        hc = p.rotation_center_height_m
+        heave += hc * (1.0 - math.cos(roll) * math.cos(pitch))
+        self.last = {
+            "heave": heave,
+            "roll_tilt": roll_t,
+            "pitch_tilt": pitch_t,
+            "roll_rot": roll_r,
+            "pitch_rot": pitch_r,
+        }
+        return Target(heave, roll, pitch)
