@@ -246,6 +246,14 @@ def _print_summary(summary: dict) -> None:
     if "gain_k_rms_deg" in summary:
         study = ", ".join(f"k={k}: {v:.3f}" for k, v in summary["gain_k_rms_deg"].items())
         print(f"  gain k study (RMS tracking error, deg): {study}")
+    dev = summary.get("device")
+    if dev:
+        print(
+            f"  device: {dev.get('setpoints_sent')} setpoints sent, {dev.get('device_accepted')} accepted, "
+            f"{dev.get('device_rejected')} rejected, {dev.get('device_lost')} frames lost, "
+            f"{dev.get('device_crc_errors')} CRC errors, {dev.get('superseded')} superseded, "
+            f"{dev.get('reconnects')} reconnects"
+        )
     for f in summary.get("files", []):
         print(f"  wrote {f}")
 
@@ -334,6 +342,93 @@ def cmd_fake_ac(args) -> int:
     return 0
 
 
+def cmd_emulate(args) -> int:
+    import time as _time
+
+    from .driver.emulator import Emulator, Faults
+
+    faults = Faults(drop=args.drop, corrupt=args.corrupt, delay=args.delay, disconnect_after=args.disconnect_after)
+    emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, log=args.log)
+    emu.start()
+    print(f"p3dof device emulator (protocol v{emu.device.protocol_version}); connect with:", flush=True)
+    print(f"  p3dof device status {emu.url}", flush=True)
+    print(f"  p3dof run --source sample --device {emu.url}", flush=True)
+    if args.log:
+        print(f"logging accepted setpoints and positions to {args.log}", flush=True)
+    try:
+        while args.duration is None or _time.monotonic() - emu.device._t0 < args.duration:
+            _time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        d = emu.device
+        print(
+            f"emulator: {d.accepted} setpoints accepted, {d.rejected} rejected, {d.lost} frames lost, "
+            f"{d.parser.crc_errors} CRC errors",
+            flush=True,
+        )
+        emu.stop()
+    return 0
+
+
+def cmd_device(args) -> int:
+    from .driver import Device
+
+    dev = Device(args.url, baudrate=args.baud, enable=args.action in ("jog", "home"))
+    dev.open()
+    try:
+        if args.action == "home":
+            ok = dev.home(timeout=args.timeout)
+            print("home reached" if ok else "home NOT reached within the timeout")
+        elif args.action == "park":
+            ok = dev.park(timeout=args.timeout)
+            print("parked" if ok else "park NOT completed within the timeout")
+        elif args.action == "jog":
+            if args.motor not in (1, 2, 3):
+                raise ValueError("--motor must be 1, 2 or 3")
+            import time as _time
+
+            s = dev.request_status()
+            start = np.array(s.positions) * dev.step_angle if s else np.zeros(3)
+            goal = start.copy()
+            goal[args.motor - 1] = math.radians(args.deg)
+            # ramp within the rate limit, then wait for the shaft
+            end = _time.monotonic() + args.timeout
+            while _time.monotonic() < end:
+                sent = dev.send_setpoint(goal)
+                _time.sleep(0.01)
+                pos = dev.positions
+                if (
+                    np.allclose(sent, goal, atol=dev.step_angle)
+                    and pos is not None
+                    and np.allclose(pos, sent, atol=dev.step_angle)
+                ):
+                    break
+            print(
+                f"motor {args.motor} at {math.degrees(dev.positions[args.motor - 1]):+.3f} deg "
+                f"(steps of {math.degrees(dev.step_angle):.3f} deg)"
+            )
+        rep = dev.report() if args.action == "status" else None
+        if rep is not None:
+            s = dev.request_status()
+            rep = dev.report()
+            if args.json:
+                print(json.dumps(rep, indent=2))
+            else:
+                print(f"device {args.url}: firmware {rep.get('firmware')}, protocol v{rep.get('protocol')}")
+                print("  positions [deg]: " + "  ".join(f"{x:+8.3f}" for x in rep.get("positions_deg", [])))
+                print(f"  flags: {', '.join(rep.get('device_flags', [])) or 'none'}")
+                print(
+                    f"  setpoints accepted {rep.get('device_accepted')}, rejected {rep.get('device_rejected')}, "
+                    f"frames lost {rep.get('device_lost')}, CRC errors {rep.get('device_crc_errors')}"
+                )
+    finally:
+        # jog leaves the motor where it was sent (the device's own watchdog eases it home after its
+        # timeout); the other actions leave the platform parked or untouched.
+        dev.close(park=False)
+    return 0
+
+
 def _add_run_args(p, with_source: bool) -> None:
     if with_source:
         p.add_argument(
@@ -410,6 +505,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=9996, help="UDP port (default 9996)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="packet rate [Hz]")
     p.set_defaults(func=cmd_fake_ac)
+
+    p = sub.add_parser("emulate", help="run a device emulator (the serial protocol + stepper model)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--pty", action="store_true", help="on a pseudo-terminal (prints its /dev/pts path)")
+    g.add_argument("--tcp", type=int, metavar="PORT", help="on TCP 127.0.0.1:PORT (default: a free port)")
+    p.add_argument("--log", metavar="FILE", help="CSV log of accepted setpoints and simulated positions")
+    p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds (default: Ctrl-C)")
+    p.add_argument("--drop", type=float, default=0.0, help="fault injection: probability to drop a received byte")
+    p.add_argument("--corrupt", type=float, default=0.0, help="fault injection: probability to flip a bit")
+    p.add_argument("--delay", type=float, default=0.0, metavar="S", help="fault injection: delay per received chunk")
+    p.add_argument(
+        "--disconnect-after",
+        type=int,
+        default=0,
+        metavar="N",
+        help="fault injection: drop the TCP client after N frames",
+    )
+    p.set_defaults(func=cmd_emulate)
+
+    p = sub.add_parser("device", help="talk to a motor controller: status, home, park, jog")
+    p.add_argument("action", choices=("status", "home", "park", "jog"))
+    p.add_argument("url", help="serial port or pyserial URL (socket://HOST:PORT, /dev/ttyACM0, COM3)")
+    p.add_argument("--motor", type=int, help="jog: motor 1, 2 or 3")
+    p.add_argument("--deg", type=float, default=0.0, help="jog: target angle [deg]")
+    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S", help="wait at most S seconds for motion")
+    p.add_argument("--json", action="store_true", help="status as JSON")
+    p.set_defaults(func=cmd_device)
 
     p = sub.add_parser("reference-poses", help="regenerate the reference poses with MuJoCo (Table I)")
     p.add_argument("--out", metavar="FILE", help="output YAML (default: stdout)")

@@ -1,0 +1,487 @@
+"""``p3dof.driver.Device``: the host side of the serial protocol over any pyserial URL.
+
+* opens a device path, a pty, ``socket://HOST:PORT`` or ``loop://`` (``serial.serial_for_url``),
+  waits out the UNO's DTR auto-reset on real serial ports (or opens with DTR off);
+* handshakes (HELLO / HELLO_REPLY) and refuses a protocol mismatch;
+* streams setpoints without blocking the caller: a one-slot queue, the newest setpoint wins (an
+  overwritten one is counted as ``superseded``, never silently);
+* reads STATUS in a background thread; no frame for ``timeout`` seconds means the link is down: it
+  reconnects with exponential backoff and configures the device again (never re-enables after an
+  e-stop);
+* its own safety layer, independent of the IK: every setpoint is clamped to the motor limit and to
+  ``max_rate`` times the time since the previous one; e-stop is sent ahead of everything else;
+  closing parks the platform first. Use it as a context manager.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..exceptions import P3dofError
+from . import protocol as P
+
+log = logging.getLogger("p3dof.driver")
+
+__all__ = ["Device", "DeviceError", "DeviceSink", "DeviceStats", "DeviceTimeout", "ProtocolMismatchError"]
+
+
+class DeviceError(P3dofError):
+    """The device refused a command or the link failed."""
+
+
+class ProtocolMismatchError(DeviceError):
+    def __init__(self, host: int, device: int, firmware) -> None:
+        self.host = host
+        self.device = device
+        super().__init__(
+            f"protocol mismatch: this host speaks p3dof protocol v{host}, the device (firmware "
+            f"{'.'.join(map(str, firmware))}) speaks v{device}; update the firmware or p3dof"
+        )
+
+
+class DeviceTimeout(DeviceError):
+    pass
+
+
+@dataclass
+class DeviceStats:
+    frames_sent: int = 0
+    setpoints_sent: int = 0
+    superseded: int = 0
+    clamped_limit: int = 0
+    clamped_rate: int = 0
+    nacks: int = 0
+    reconnects: int = 0
+    write_errors: int = 0
+
+
+def _is_real_serial(url: str) -> bool:
+    return "://" not in url and not url.startswith("/dev/pts/")
+
+
+class Device:
+    """Host driver for a p3dof motor controller.
+
+    Args:
+        url: pyserial URL: ``/dev/ttyACM0``, ``COM3``, ``/dev/pts/5`` (emulator), ``socket://127.0.0.1:5555``.
+        baudrate: Serial speed (ignored by sockets and ptys).
+        config: Device configuration sent after the handshake.
+        motor_limit: Safety clamp [rad] (default 45 deg), also sent as the device soft limit.
+        max_rate: Safety rate clamp [rad/s].
+        reset_wait: Seconds to wait after opening for the UNO's bootloader (default 2.0 on real
+            serial ports, 0 otherwise).
+        dtr: Set False to open without asserting DTR (no auto-reset on many Arduinos).
+        timeout: No frame from the device for this long [s] -> reconnect.
+        status_interval: STATUS_REQUEST period [s].
+        enable: Enable the motors after connecting.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        baudrate: int = 115200,
+        config: P.Config | None = None,
+        motor_limit: float = math.pi / 4,
+        max_rate: float = math.pi,
+        reset_wait: float | None = None,
+        dtr: bool | None = None,
+        timeout: float = 1.0,
+        status_interval: float = 0.05,
+        enable: bool = True,
+        max_backoff: float = 5.0,
+    ) -> None:
+        self.url = url
+        self.baudrate = baudrate
+        self.motor_limit = motor_limit
+        self.max_rate = max_rate
+        self.cfg = config or P.Config()
+        step = self.step_angle_for(self.cfg)
+        lim_steps = math.floor(motor_limit / step + 1e-9)
+        self.cfg = P.Config(
+            self.cfg.steps_per_rev,
+            self.cfg.microsteps,
+            lim_steps,
+            self.cfg.max_speed,
+            self.cfg.max_accel,
+            self.cfg.watchdog_ms,
+        )
+        self.reset_wait = (2.0 if _is_real_serial(url) else 0.0) if reset_wait is None else reset_wait
+        self.dtr = dtr
+        self.timeout = timeout
+        self.status_interval = status_interval
+        self.want_enabled = enable
+        self.max_backoff = max_backoff
+        self.stats = DeviceStats()
+        self.status: P.Status | None = None
+        self.hello: P.HelloReply | None = None
+        self.estopped = False
+        self._port = None
+        self._seq = 0
+        self._wlock = threading.Lock()
+        self._slot = None  # newest pending setpoint (steps)
+        self._slot_cv = threading.Condition()
+        self._last_sp: np.ndarray | None = None  # last setpoint [rad] that passed the safety layer
+        self._last_sp_t = 0.0
+        self._pending: dict[int, threading.Event] = {}
+        self._answers: dict[int, P.Frame] = {}
+        self._hello_event = threading.Event()
+        self._status_event = threading.Event()
+        self._last_rx = 0.0
+        self._stop = threading.Event()
+        self._connected = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.parser = P.Parser()
+
+    @staticmethod
+    def step_angle_for(cfg: P.Config) -> float:
+        return 2 * math.pi / (cfg.steps_per_rev * cfg.microsteps)
+
+    @property
+    def step_angle(self) -> float:
+        return self.step_angle_for(self.cfg)
+
+    # ---------------------------------------------------------------- connection
+    def __enter__(self) -> Device:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Connect, handshake, configure (and enable). Raises on mismatch or no answer."""
+        self._connect()
+        self._threads = [
+            threading.Thread(target=self._reader, daemon=True, name="p3dof-dev-rx"),
+            threading.Thread(target=self._writer, daemon=True, name="p3dof-dev-tx"),
+        ]
+        for t in self._threads:
+            t.start()
+        try:
+            self._handshake()
+        except Exception:
+            self._shutdown()
+            raise
+
+    def _connect(self) -> None:
+        import serial
+
+        port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.02, do_not_open=True)
+        if self.dtr is not None:
+            port.dtr = self.dtr
+        port.open()
+        if self.reset_wait > 0:
+            time.sleep(self.reset_wait)  # the UNO reboots when DTR is asserted
+        port.reset_input_buffer()
+        self.parser.reset()
+        self._port = port
+        self._last_rx = time.monotonic()
+
+    def _handshake(self) -> None:
+        self._hello_event.clear()
+        self._send(P.MsgType.HELLO, P.HELLO.pack(P.PROTOCOL_VERSION))
+        if not self._hello_event.wait(max(self.timeout, 1.0)):
+            raise DeviceTimeout(
+                f"{self.url}: no HELLO_REPLY within {max(self.timeout, 1.0):.1f} s (is it a p3dof device?)"
+            )
+        h = self.hello
+        if h.protocol != P.PROTOCOL_VERSION:
+            raise ProtocolMismatchError(P.PROTOCOL_VERSION, h.protocol, h.firmware)
+        self.command(P.MsgType.CONFIGURE, P.CONFIGURE.pack(*self.cfg.as_tuple()))
+        if self.want_enabled and not self.estopped:
+            self.command(P.MsgType.ENABLE)
+        # the rate clamp starts from where the shafts really are, not from an assumed 0
+        st = self.request_status()
+        if st is not None:
+            self._last_sp = np.array(st.positions) * self.step_angle
+            self._last_sp_t = time.monotonic()
+        self._connected.set()
+
+    def _shutdown(self) -> None:
+        self._stop.set()
+        with self._slot_cv:
+            self._slot_cv.notify_all()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2)
+        if self._port is not None:
+            with contextlib.suppress(Exception):  # best effort
+                self._port.close()
+            self._port = None
+
+    def close(self, park: bool = True, park_timeout: float = 10.0) -> None:
+        """Park (unless e-stopped or ``park=False``), disable and close the port."""
+        if self._stop.is_set():
+            return
+        try:
+            if park and not self.estopped and self._connected.is_set():
+                self.park(timeout=park_timeout)
+                self.command(P.MsgType.DISABLE)
+        except DeviceError as e:
+            log.warning("%s: could not park before closing: %s", self.url, e)
+        finally:
+            self._shutdown()
+
+    # --------------------------------------------------------------------- I/O
+    def _send(self, msg_type, payload: bytes = b"") -> int:
+        with self._wlock:
+            self._seq = (self._seq + 1) & 0xFF
+            seq = self._seq
+            frame = P.encode_frame(msg_type, seq, payload)
+            port = self._port
+            if port is None:
+                raise DeviceError(f"{self.url}: not connected")
+            try:
+                port.write(frame)
+                self.stats.frames_sent += 1
+            except Exception as e:  # serial.SerialException, OSError
+                self.stats.write_errors += 1
+                raise DeviceError(f"{self.url}: write failed: {e}") from None
+        return seq
+
+    def command(self, msg_type, payload: bytes = b"", timeout: float | None = None) -> P.Frame:
+        """Send a command and wait for its ACK; raises :class:`DeviceError` on NACK or timeout."""
+        ev = threading.Event()
+        with self._wlock:
+            nxt = (self._seq + 1) & 0xFF
+            self._pending[nxt] = ev
+        seq = self._send(msg_type, payload)
+        if seq != nxt:  # another thread sent in between: re-key
+            self._pending[seq] = self._pending.pop(nxt)
+        if not ev.wait(self.timeout if timeout is None else timeout):
+            self._pending.pop(seq, None)
+            raise DeviceTimeout(f"{self.url}: no answer to {P.MsgType(msg_type).name}")
+        ans = self._answers.pop(seq)
+        if ans.type == P.MsgType.NACK:
+            _, _, reason = P.NACK.unpack(ans.payload)
+            raise DeviceError(f"{self.url}: device refused {P.MsgType(msg_type).name}: {P.NackReason(reason).name}")
+        return ans
+
+    def _reader(self) -> None:
+        while not self._stop.is_set():
+            port = self._port
+            if port is None:
+                time.sleep(0.01)
+                continue
+            try:
+                data = port.read(256)
+            except Exception:  # link failure
+                data = None
+            if data:
+                self._last_rx = time.monotonic()
+                for f in self.parser.feed(data):
+                    self._dispatch(f)
+            if data is None or time.monotonic() - self._last_rx > self.timeout:
+                if self._stop.is_set():
+                    break
+                self._reconnect()
+
+    def _dispatch(self, f: P.Frame) -> None:
+        T = P.MsgType
+        try:
+            if f.type == T.STATUS:
+                self.status = P.Status.decode(f.payload)
+                self._status_event.set()
+            elif f.type == T.HELLO_REPLY:
+                self.hello = P.HelloReply.decode(f.payload)
+                self._hello_event.set()
+            elif f.type in (T.ACK, T.NACK):
+                seq = f.payload[0]
+                if f.type == T.NACK:
+                    self.stats.nacks += 1
+                ev = self._pending.pop(seq, None)
+                if ev is not None:
+                    self._answers[seq] = f
+                    ev.set()
+        except P.ProtocolError as e:
+            log.warning("%s: bad %s payload: %s", self.url, f.type, e)
+
+    def _reconnect(self) -> None:
+        self._connected.clear()
+        backoff = 0.1
+        while not self._stop.is_set():
+            log.warning("%s: link lost, reconnecting", self.url)
+            try:
+                if self._port is not None:
+                    self._port.close()
+            except Exception:  # pragma: no cover
+                pass
+            self._port = None
+            try:
+                self._connect()
+                threading.Thread(target=self._rehandshake, daemon=True).start()
+                self.stats.reconnects += 1
+                return
+            except Exception as e:
+                log.info("%s: reconnect failed (%s); retrying in %.1f s", self.url, e, backoff)
+                self._stop.wait(backoff)
+                backoff = min(self.max_backoff, backoff * 2)
+
+    def _rehandshake(self) -> None:
+        try:
+            self._handshake()
+        except DeviceError as e:
+            log.warning("%s: handshake after reconnect failed: %s", self.url, e)
+
+    def _writer(self) -> None:
+        next_status = 0.0
+        while not self._stop.is_set():
+            with self._slot_cv:
+                wait = max(0.0, next_status - time.monotonic())
+                if self._slot is None:
+                    self._slot_cv.wait(wait)
+                steps, self._slot = self._slot, None
+            try:
+                if steps is not None and self._connected.is_set() and not self.estopped:
+                    self._send(P.MsgType.SETPOINT, P.SETPOINT.pack(*steps))
+                    self.stats.setpoints_sent += 1
+                if time.monotonic() >= next_status and self._port is not None:
+                    self._send(P.MsgType.STATUS_REQUEST)
+                    next_status = time.monotonic() + self.status_interval
+            except DeviceError:
+                time.sleep(0.01)
+
+    # -------------------------------------------------------------------- motion
+    def safe(self, angles) -> np.ndarray:
+        """The safety layer: clamp to +-limit and to max_rate since the previous setpoint [rad]."""
+        a = np.asarray(angles, float).reshape(-1)
+        if a.shape != (3,) or not np.isfinite(a).all():
+            raise DeviceError(f"setpoint must be 3 finite angles [rad], got {angles!r}")
+        c = np.clip(a, -self.motor_limit, self.motor_limit)
+        if np.any(c != a):
+            self.stats.clamped_limit += 1
+        now = time.monotonic()
+        if self._last_sp is not None:
+            dt = min(max(now - self._last_sp_t, 1e-4), 0.1)
+            step = self.max_rate * dt
+            r = np.clip(c, self._last_sp - step, self._last_sp + step)
+            if np.any(r != c):
+                self.stats.clamped_rate += 1
+            c = r
+        self._last_sp, self._last_sp_t = c, now
+        return c
+
+    def send_setpoint(self, angles) -> np.ndarray:
+        """Queue motor angles [rad] (non-blocking; the newest wins). Returns what was queued."""
+        if self.estopped:
+            raise DeviceError("e-stop active: reset_estop() first")
+        c = self.safe(angles)
+        steps = tuple(round(float(x) / self.step_angle) for x in c)
+        lim = self.cfg.soft_limit_steps
+        steps = tuple(max(-lim, min(lim, s)) for s in steps)
+        with self._slot_cv:
+            if self._slot is not None:
+                self.stats.superseded += 1
+            self._slot = steps
+            self._slot_cv.notify()
+        return np.array(steps) * self.step_angle
+
+    def estop(self) -> None:
+        """Stop at once: dropped pending setpoint, ESTOP ahead of anything queued."""
+        self.estopped = True
+        with self._slot_cv:
+            self._slot = None
+        self.command(P.MsgType.ESTOP)
+
+    def reset_estop(self, enable: bool = True) -> None:
+        self.command(P.MsgType.RESET_ESTOP)
+        self.estopped = False
+        self._last_sp = None
+        if enable:
+            self.command(P.MsgType.ENABLE)
+
+    def enable(self) -> None:
+        self.command(P.MsgType.ENABLE)
+
+    def disable(self) -> None:
+        self.command(P.MsgType.DISABLE)
+
+    def home(self, wait: bool = True, timeout: float = 10.0) -> bool:
+        self.command(P.MsgType.HOME)
+        self._last_sp = np.zeros(3)
+        return self.wait_until_home(timeout) if wait else True
+
+    def park(self, timeout: float = 10.0) -> bool:
+        """Ease to 0 within the rate limits (PARK command), wait until there."""
+        with self._slot_cv:
+            self._slot = None
+        self.command(P.MsgType.PARK)
+        self._last_sp = np.zeros(3)
+        return self.wait_until_home(timeout)
+
+    def wait_until_home(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            s = self.request_status()
+            if s is not None and s.positions == (0, 0, 0):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def request_status(self, timeout: float = 1.0) -> P.Status | None:
+        self._status_event.clear()
+        self._send(P.MsgType.STATUS_REQUEST)
+        self._status_event.wait(timeout)
+        return self.status
+
+    @property
+    def positions(self) -> np.ndarray | None:
+        """Latest reported shaft angles [rad]."""
+        s = self.status
+        return None if s is None else np.array(s.positions) * self.step_angle
+
+    def wait_connected(self, timeout: float) -> bool:
+        return self._connected.wait(timeout)
+
+    def report(self) -> dict:
+        s = self.status
+        d = {**self.stats.__dict__}
+        if s is not None:
+            d.update(
+                device_accepted=s.accepted,
+                device_rejected=s.rejected,
+                device_lost=s.lost,
+                device_crc_errors=s.crc_errors,
+                device_framing_errors=s.framing_errors,
+                device_flags=[f.name for f in P.Flags if s.flags & f],
+                positions_deg=[math.degrees(x) for x in self.positions],
+            )
+        if self.hello is not None:
+            d["firmware"] = ".".join(map(str, self.hello.firmware))
+            d["protocol"] = self.hello.protocol
+        return d
+
+
+class DeviceSink:
+    """Pipeline sink that streams to a :class:`Device` and reports its measured positions."""
+
+    name = "device"
+
+    def __init__(self, url: str, **kw) -> None:
+        self.url = url
+        self.kw = kw
+        self.device: Device | None = None
+
+    def open(self) -> None:
+        self.device = Device(self.url, **self.kw)
+        self.device.open()
+        self.name = f"device {self.url}"
+
+    def write(self, t, commanded, dt):
+        self.device.send_setpoint(commanded)
+        return self.device.positions
+
+    def close(self) -> None:
+        if self.device is not None:
+            self.device.close()
+
+    def stats(self) -> dict:
+        return self.device.report() if self.device else {}

@@ -1,0 +1,377 @@
+"""Device emulator: the p3dof protocol in Python with the stepper model behind it.
+
+It behaves like the firmware on the UNO would: answers HELLO, takes CONFIGURE, ENABLE, SETPOINT,
+HOME, PARK, ESTOP, reports STATUS with its error counters, enforces its own soft limits and a
+watchdog (no setpoint for ``watchdog_ms`` while enabled -> flag WATCHDOG and ease home).
+
+Transports: a pseudo-terminal (``--pty``: connect to the printed /dev/pts path) or TCP
+(``--tcp PORT``: connect to ``socket://127.0.0.1:PORT``). Fault injection on the bytes it receives
+(drop, corrupt, delay) and forced disconnects, for tests.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+import os
+import random
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..motor import StepperBank, StepperSettings
+from . import protocol as P
+
+FIRMWARE_VERSION = (0, 1, 0)
+
+
+@dataclass
+class Faults:
+    """Fault injection on the host -> device byte stream."""
+
+    drop: float = 0.0  # probability a received byte is dropped
+    corrupt: float = 0.0  # probability a received byte gets one bit flipped
+    delay: float = 0.0  # seconds added before each received chunk is processed
+    disconnect_after: int = 0  # close the connection after this many valid frames (TCP), 0 = never
+    seed: int = 0
+
+
+class EmulatedDevice:
+    """The device logic, independent of the transport: ``receive(bytes) -> bytes`` to send back."""
+
+    def __init__(self, protocol_version: int = P.PROTOCOL_VERSION, log_path: str | Path | None = None) -> None:
+        self.protocol_version = protocol_version
+        self.parser = P.Parser()
+        self.config = P.Config()
+        self.configured = False
+        self.enabled = False
+        self.homed = False
+        self.estop = False
+        self.watchdog = False
+        self.limit_hit = False
+        self.target = [0, 0, 0]
+        self.accepted = 0
+        self.rejected = 0
+        self.lost = 0
+        self.frames_ok = 0
+        self.last_seq = 0
+        self._expected = None
+        self._tx_seq = 0
+        self._last_setpoint = time.monotonic()
+        self._lock = threading.RLock()
+        self._bank = self._make_bank()
+        self._log = None
+        self._log_writer = None
+        self._t0 = time.monotonic()
+        if log_path:
+            self._log = open(log_path, "w", newline="")  # noqa: SIM115 - closed in close()
+            self._log_writer = csv.writer(self._log)
+            self._log_writer.writerow(
+                [
+                    "t_s",
+                    "seq",
+                    "target1_steps",
+                    "target2_steps",
+                    "target3_steps",
+                    "pos1_steps",
+                    "pos2_steps",
+                    "pos3_steps",
+                ]
+            )
+
+    def _make_bank(self) -> StepperBank:
+        c = self.config
+        step = 2 * math.pi / (c.steps_per_rev * c.microsteps)
+        return StepperBank(StepperSettings(c.steps_per_rev, c.microsteps, c.max_speed * step, c.max_accel * step))
+
+    @property
+    def step_angle(self) -> float:
+        return 2 * math.pi / (self.config.steps_per_rev * self.config.microsteps)
+
+    @property
+    def positions(self) -> list[int]:
+        return [int(x) for x in self._bank.steps]
+
+    def close(self) -> None:
+        if self._log:
+            self._log.close()
+            self._log = None
+
+    # ------------------------------------------------------------------ simulation
+    def tick(self, dt: float) -> None:
+        with self._lock:
+            if (
+                self.enabled
+                and not self.watchdog
+                and time.monotonic() - self._last_setpoint > self.config.watchdog_ms / 1000.0
+            ):
+                self.watchdog = True
+                self.target = [0, 0, 0]
+            if self.enabled and not self.estop:
+                self._bank.update([t * self.step_angle for t in self.target], dt)
+            if self.target == [0, 0, 0] and self.positions == [0, 0, 0]:
+                self.homed = True
+
+    # ----------------------------------------------------------------- protocol
+    def _frame(self, msg_type, payload: bytes = b"") -> bytes:
+        self._tx_seq = (self._tx_seq + 1) & 0xFF
+        return P.encode_frame(msg_type, self._tx_seq, payload)
+
+    def _ack(self, f: P.Frame) -> bytes:
+        return self._frame(P.MsgType.ACK, P.ACK.pack(f.seq, f.type))
+
+    def _nack(self, f: P.Frame, reason: P.NackReason) -> bytes:
+        return self._frame(P.MsgType.NACK, P.NACK.pack(f.seq, f.type, int(reason)))
+
+    def status(self) -> P.Status:
+        flags = (
+            (P.Flags.ENABLED if self.enabled else 0)
+            | (P.Flags.HOMED if self.homed else 0)
+            | (P.Flags.ESTOP if self.estop else 0)
+            | (P.Flags.WATCHDOG if self.watchdog else 0)
+            | (P.Flags.LIMIT_HIT if self.limit_hit else 0)
+            | (P.Flags.CONFIGURED if self.configured else 0)
+        )
+        return P.Status(
+            tuple(self.positions),
+            tuple(self.target),
+            flags,
+            self.parser.crc_errors,
+            self.parser.framing_errors,
+            self.rejected,
+            self.accepted,
+            self.lost,
+            self.last_seq,
+        )
+
+    def receive(self, data: bytes) -> bytes:
+        out = bytearray()
+        with self._lock:
+            for f in self.parser.feed(data):
+                out += self._handle(f)
+        return bytes(out)
+
+    def _handle(self, f: P.Frame) -> bytes:
+        self.frames_ok += 1
+        if self._expected is not None:
+            self.lost += (f.seq - self._expected) & 0xFF
+        self._expected = (f.seq + 1) & 0xFF
+        T = P.MsgType
+        try:
+            if f.type == T.HELLO:
+                return self._frame(
+                    T.HELLO_REPLY,
+                    P.HELLO_REPLY.pack(self.protocol_version, *FIRMWARE_VERSION, 0x0F, 3),
+                )
+            if f.type == T.STATUS_REQUEST:
+                return self._frame(T.STATUS, self.status().payload())
+            if f.type == T.SETPOINT:
+                steps = P.decode_setpoint(f.payload)
+                if self.estop:
+                    self.rejected += 1
+                    return self._nack(f, P.NackReason.ESTOP_ACTIVE)
+                if not self.enabled:
+                    self.rejected += 1
+                    return self._nack(f, P.NackReason.NOT_ENABLED)
+                lim = self.config.soft_limit_steps
+                if any(abs(s) > lim for s in steps):
+                    self.rejected += 1
+                    self.limit_hit = True
+                    return self._nack(f, P.NackReason.OUT_OF_LIMITS)
+                self.target = list(steps)
+                self.accepted += 1
+                self.last_seq = f.seq
+                self.watchdog = False
+                self.homed = False
+                self._last_setpoint = time.monotonic()
+                if self._log_writer:
+                    self._log_writer.writerow([f"{time.monotonic() - self._t0:.4f}", f.seq, *steps, *self.positions])
+                return b""  # setpoints are not acknowledged one by one (STATUS counts them)
+            if f.type == T.CONFIGURE:
+                cfg = P.Config.decode(f.payload)
+                if cfg.microsteps not in (1, 2, 4, 8, 16, 32, 64, 128, 256) or cfg.max_speed <= 0 or cfg.max_accel <= 0:
+                    return self._nack(f, P.NackReason.BAD_LENGTH)
+                self.config = cfg
+                self.configured = True
+                pos = [p * self.step_angle for p in self.positions]
+                self._bank = self._make_bank()
+                self._bank.reset(pos)
+                return self._ack(f)
+            if f.type == T.ENABLE:
+                if self.estop:
+                    return self._nack(f, P.NackReason.ESTOP_ACTIVE)
+                self.enabled = True
+                self.watchdog = False
+                self._last_setpoint = time.monotonic()
+                return self._ack(f)
+            if f.type == T.DISABLE:
+                self.enabled = False
+                return self._ack(f)
+            if f.type in (T.HOME, T.PARK):
+                if self.estop:
+                    return self._nack(f, P.NackReason.ESTOP_ACTIVE)
+                self.target = [0, 0, 0]
+                self._last_setpoint = time.monotonic()
+                return self._ack(f)
+            if f.type == T.ESTOP:
+                self.estop = True
+                self.enabled = False
+                self.target = self.positions  # stop where it is, at once
+                self._bank.velocity[:] = 0.0
+                return self._ack(f)
+            if f.type == T.RESET_ESTOP:
+                self.estop = False
+                return self._ack(f)
+        except P.ProtocolError:
+            return self._nack(f, P.NackReason.BAD_LENGTH)
+        return self._nack(f, P.NackReason.UNKNOWN_TYPE)
+
+
+class Emulator:
+    """Runs an :class:`EmulatedDevice` behind a pty or a TCP port, with fault injection.
+
+    Args:
+        mode: ``"pty"`` or ``"tcp"``.
+        port: TCP port (0 picks a free one).
+        faults: :class:`Faults`.
+        log: CSV log of accepted setpoints and positions.
+        protocol_version: What HELLO_REPLY reports (a wrong one tests the host's refusal).
+    """
+
+    def __init__(
+        self,
+        mode: str = "tcp",
+        port: int = 0,
+        faults: Faults | None = None,
+        log=None,
+        protocol_version: int = P.PROTOCOL_VERSION,
+        host: str = "127.0.0.1",
+    ) -> None:
+        if mode not in ("pty", "tcp"):
+            raise ValueError("mode must be 'pty' or 'tcp'")
+        self.mode = mode
+        self.faults = faults or Faults()
+        self.device = EmulatedDevice(protocol_version, log)
+        self._rng = random.Random(self.faults.seed)
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.disconnects = 0
+        self.bytes_dropped = 0
+        self.bytes_corrupted = 0
+        if mode == "pty":
+            import tty
+
+            self._master, self._slave = os.openpty()
+            tty.setraw(self._slave)
+            tty.setraw(self._master)
+            self.path = os.ttyname(self._slave)
+            self.url = self.path
+        else:
+            self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._srv.bind((host, port))
+            self._srv.listen(1)
+            self._srv.settimeout(0.1)
+            self.port = self._srv.getsockname()[1]
+            self.url = f"socket://{host}:{self.port}"
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def start(self) -> None:
+        for fn in (self._sim_loop, self._pty_loop if self.mode == "pty" else self._tcp_loop):
+            t = threading.Thread(target=fn, daemon=True, name=f"emulator-{fn.__name__}")
+            t.start()
+            self._threads.append(t)
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2)
+        if self.mode == "pty":
+            for fd in (self._master, self._slave):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        else:
+            self._srv.close()
+        self.device.close()
+
+    def _sim_loop(self) -> None:
+        last = time.monotonic()
+        while not self._stop.is_set():
+            time.sleep(0.001)
+            now = time.monotonic()
+            self.device.tick(now - last)
+            last = now
+
+    def _inject(self, data: bytes) -> bytes:
+        f = self.faults
+        if f.delay:
+            time.sleep(f.delay)
+        if not (f.drop or f.corrupt):
+            return data
+        out = bytearray()
+        for b in data:
+            if f.drop and self._rng.random() < f.drop:
+                self.bytes_dropped += 1
+                continue
+            if f.corrupt and self._rng.random() < f.corrupt:
+                b ^= 1 << self._rng.randrange(8)
+                self.bytes_corrupted += 1
+            out.append(b)
+        return bytes(out)
+
+    def _pty_loop(self) -> None:
+        while not self._stop.is_set():
+            r, _, _ = select.select([self._master], [], [], 0.05)
+            if not r:
+                continue
+            try:
+                data = os.read(self._master, 4096)
+            except OSError:
+                break
+            reply = self.device.receive(self._inject(data))
+            if reply:
+                os.write(self._master, reply)
+
+    def _tcp_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._srv.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                break
+            conn.settimeout(0.05)
+            self.device.parser.reset()
+            self.device._expected = None
+            frames_at_connect = self.device.frames_ok
+            with conn:
+                while not self._stop.is_set():
+                    try:
+                        data = conn.recv(4096)
+                    except TimeoutError:
+                        continue
+                    except OSError:
+                        break
+                    if not data:
+                        break
+                    reply = self.device.receive(self._inject(data))
+                    if reply:
+                        try:
+                            conn.sendall(reply)
+                        except OSError:
+                            break
+                    n = self.faults.disconnect_after
+                    if n and self.device.frames_ok - frames_at_connect >= n:
+                        self.disconnects += 1
+                        self.faults.disconnect_after = 0  # once
+                        break

@@ -1,0 +1,300 @@
+"""p3dof serial protocol: pure encode/decode functions and a resynchronising stream parser.
+
+Frame (all multi-byte fields little-endian), see ``docs/protocol.md``::
+
+    0xA5 0x5A | LEN | TYPE | SEQ | PAYLOAD (LEN bytes) | CRC16
+
+CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over LEN, TYPE, SEQ and PAYLOAD. 7 bytes of overhead;
+a setpoint (3 x int16 microsteps) is a 13-byte frame: 886 frames/s at 115200 baud (8N1).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+from ..exceptions import P3dofError
+
+PROTOCOL_VERSION = 1
+SYNC = b"\xa5\x5a"
+HEADER = 5  # sync(2) + len + type + seq
+OVERHEAD = HEADER + 2
+MAX_PAYLOAD = 48
+
+
+class ProtocolError(P3dofError):
+    """A frame or payload that cannot be encoded/decoded."""
+
+
+class MsgType(IntEnum):
+    # host -> device
+    HELLO = 0x01
+    SETPOINT = 0x02
+    ENABLE = 0x03
+    DISABLE = 0x04
+    HOME = 0x05
+    PARK = 0x06
+    ESTOP = 0x07
+    CONFIGURE = 0x08
+    STATUS_REQUEST = 0x09
+    RESET_ESTOP = 0x0A
+    # device -> host
+    HELLO_REPLY = 0x81
+    STATUS = 0x82
+    ACK = 0x83
+    NACK = 0x84
+
+
+class NackReason(IntEnum):
+    UNKNOWN_TYPE = 1
+    BAD_LENGTH = 2
+    OUT_OF_LIMITS = 3
+    ESTOP_ACTIVE = 4
+    NOT_ENABLED = 5
+    VERSION_MISMATCH = 6
+    NOT_CONFIGURED = 7
+
+
+class Flags(IntEnum):
+    ENABLED = 0x01
+    HOMED = 0x02
+    ESTOP = 0x04
+    WATCHDOG = 0x08
+    LIMIT_HIT = 0x10
+    CONFIGURED = 0x20
+
+
+class Capability(IntEnum):
+    STATUS_STREAM = 0x01
+    SOFT_LIMITS = 0x02
+    WATCHDOG = 0x04
+    HOMING = 0x08
+
+
+# --------------------------------------------------------------------------- CRC
+def _crc_table() -> list[int]:
+    table = []
+    for b in range(256):
+        c = b << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
+        table.append(c & 0xFFFF)
+    return table
+
+
+_TABLE = _crc_table()
+
+
+def crc16(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE (check value of b"123456789" is 0x29B1)."""
+    for b in data:
+        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
+    return crc
+
+
+# ------------------------------------------------------------------------- frames
+@dataclass(frozen=True)
+class Frame:
+    type: int
+    seq: int
+    payload: bytes = b""
+
+
+def encode_frame(msg_type: int, seq: int, payload: bytes = b"") -> bytes:
+    if not 0 <= seq <= 255:
+        raise ProtocolError(f"seq must be 0..255, got {seq}")
+    if len(payload) > MAX_PAYLOAD:
+        raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    body = bytes([len(payload), int(msg_type) & 0xFF, seq]) + payload
+    return SYNC + body + struct.pack("<H", crc16(body))
+
+
+@dataclass
+class Parser:
+    """Feed bytes, get whole frames. Garbage, bad lengths and CRC failures are skipped and counted;
+    after a bad frame the parser rescans from the byte after its sync, so a real frame hidden behind
+    garbage is not lost."""
+
+    crc_errors: int = 0
+    framing_errors: int = 0  # bytes discarded while hunting for a sync
+    length_errors: int = 0
+    frames: int = 0
+    _buf: bytearray = field(default_factory=bytearray)
+
+    def feed(self, data: bytes) -> list[Frame]:
+        self._buf += data
+        out = []
+        buf = self._buf
+        while True:
+            i = buf.find(SYNC)
+            if i < 0:
+                keep = 1 if buf.endswith(SYNC[:1]) else 0
+                self.framing_errors += len(buf) - keep
+                del buf[: len(buf) - keep]
+                break
+            if i:
+                self.framing_errors += i
+                del buf[:i]
+            if len(buf) < HEADER:
+                break
+            n = buf[2]
+            if n > MAX_PAYLOAD:
+                self.length_errors += 1
+                del buf[:1]
+                continue
+            total = HEADER + n + 2
+            if len(buf) < total:
+                break
+            body = bytes(buf[2 : HEADER + n])
+            (crc,) = struct.unpack_from("<H", buf, HEADER + n)
+            if crc != crc16(body):
+                self.crc_errors += 1
+                del buf[:1]
+                continue
+            out.append(Frame(body[1], body[2], body[3:]))
+            self.frames += 1
+            del buf[:total]
+        return out
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+
+# ----------------------------------------------------------------------- payloads
+SETPOINT = struct.Struct("<3h")
+HELLO = struct.Struct("<B")
+HELLO_REPLY = struct.Struct("<B3BHB")  # protocol, fw major/minor/patch, capabilities, n_motors
+CONFIGURE = struct.Struct("<HBhIIH")  # steps/rev, microsteps, soft limit [steps], speed, accel, watchdog [ms]
+STATUS = struct.Struct("<3h3hBHHHIIB")  # positions, targets, flags, crc, framing, rejected, accepted, lost, last seq
+ACK = struct.Struct("<BB")
+NACK = struct.Struct("<BBB")
+
+
+def _unpack(st: struct.Struct, payload: bytes, what: str):
+    if len(payload) != st.size:
+        raise ProtocolError(f"{what} payload is {len(payload)} bytes, expected {st.size}")
+    return st.unpack(payload)
+
+
+def encode_setpoint(seq: int, steps) -> bytes:
+    s = [int(x) for x in steps]
+    if len(s) != 3 or not all(-32768 <= x <= 32767 for x in s):
+        raise ProtocolError(f"setpoint must be 3 int16 step counts, got {steps!r}")
+    return encode_frame(MsgType.SETPOINT, seq, SETPOINT.pack(*s))
+
+
+def decode_setpoint(payload: bytes) -> tuple[int, int, int]:
+    return _unpack(SETPOINT, payload, "SETPOINT")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Device configuration (CONFIGURE payload).
+
+    Attributes:
+        steps_per_rev: Full steps per revolution (200 for 1.8 deg).
+        microsteps: Driver microstepping.
+        soft_limit_steps: Symmetric soft limit [microsteps].
+        max_speed: [microsteps/s].
+        max_accel: [microsteps/s^2].
+        watchdog_ms: No setpoint for this long -> the device eases home and flags WATCHDOG.
+    """
+
+    steps_per_rev: int = 200
+    microsteps: int = 8
+    soft_limit_steps: int = 200
+    max_speed: int = 1600
+    max_accel: int = 8000
+    watchdog_ms: int = 500
+
+    def encode(self, seq: int) -> bytes:
+        return encode_frame(MsgType.CONFIGURE, seq, CONFIGURE.pack(*self.as_tuple()))
+
+    def as_tuple(self):
+        return (
+            self.steps_per_rev,
+            self.microsteps,
+            self.soft_limit_steps,
+            self.max_speed,
+            self.max_accel,
+            self.watchdog_ms,
+        )
+
+    @classmethod
+    def decode(cls, payload: bytes) -> Config:
+        return cls(*_unpack(CONFIGURE, payload, "CONFIGURE"))
+
+
+@dataclass(frozen=True)
+class HelloReply:
+    protocol: int
+    firmware: tuple[int, int, int]
+    capabilities: int
+    n_motors: int
+
+    def encode(self, seq: int) -> bytes:
+        return encode_frame(
+            MsgType.HELLO_REPLY, seq, HELLO_REPLY.pack(self.protocol, *self.firmware, self.capabilities, self.n_motors)
+        )
+
+    @classmethod
+    def decode(cls, payload: bytes) -> HelloReply:
+        p, a, b, c, caps, n = _unpack(HELLO_REPLY, payload, "HELLO_REPLY")
+        return cls(p, (a, b, c), caps, n)
+
+
+@dataclass(frozen=True)
+class Status:
+    positions: tuple[int, int, int]
+    targets: tuple[int, int, int]
+    flags: int
+    crc_errors: int
+    framing_errors: int
+    rejected: int
+    accepted: int
+    lost: int
+    last_seq: int
+
+    def has(self, flag: Flags) -> bool:
+        return bool(self.flags & flag)
+
+    def payload(self) -> bytes:
+        return STATUS.pack(
+            *self.positions,
+            *self.targets,
+            self.flags,
+            self.crc_errors & 0xFFFF,
+            self.framing_errors & 0xFFFF,
+            self.rejected & 0xFFFF,
+            self.accepted & 0xFFFFFFFF,
+            self.lost & 0xFFFFFFFF,
+            self.last_seq,
+        )
+
+    def encode(self, seq: int) -> bytes:
+        return encode_frame(MsgType.STATUS, seq, self.payload())
+
+    @classmethod
+    def decode(cls, payload: bytes) -> Status:
+        v = _unpack(STATUS, payload, "STATUS")
+        return cls(tuple(v[0:3]), tuple(v[3:6]), *v[6:])
+
+
+def frame_bytes(msg_type: MsgType) -> int:
+    """Size on the wire of a frame of this type [bytes]."""
+    sizes = {
+        MsgType.SETPOINT: SETPOINT.size,
+        MsgType.HELLO: HELLO.size,
+        MsgType.CONFIGURE: CONFIGURE.size,
+        MsgType.HELLO_REPLY: HELLO_REPLY.size,
+        MsgType.STATUS: STATUS.size,
+        MsgType.ACK: ACK.size,
+        MsgType.NACK: NACK.size,
+    }
+    return OVERHEAD + sizes.get(msg_type, 0)
+
+
+def max_setpoint_rate(baud: int, bits_per_byte: int = 10) -> float:
+    """Setpoint frames per second a link can carry (8N1: 10 bits per byte)."""
+    return baud / bits_per_byte / frame_bytes(MsgType.SETPOINT)
