@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import InvalidInputError
+from .exceptions import InvalidInputError, UnreachableError
 from .kinematics import Platform, Target
 from .telemetry.sample import TelemetrySample
 
@@ -67,8 +67,8 @@ class TransferFunction:
         self.reset()
 
     def reset(self) -> None:
-        self._x = np.zeros(self.n)  # past inputs
-        self._y = np.zeros(self.n)  # past outputs
+        self._x = [0.0] * self.n  # past inputs, newest first
+        self._y = [0.0] * self.n  # past outputs
 
     def _discretise(self, dt: float) -> None:
         # substitute s = (2/dt)(1 - z^-1)/(1 + z^-1); multiply through by (1 + z^-1)^n
@@ -84,18 +84,23 @@ class TransferFunction:
                 poly = np.convolve(poly, [1.0, 1.0])
             num += self.b[i] * poly
             den += self.a[i] * poly
-        self._bd = num / den[0]
-        self._ad = den / den[0]
+        self._bd = [float(v) for v in num / den[0]]
+        self._ad = [float(v) for v in den / den[0]]
         self._dt = dt
 
     def __call__(self, u: float, dt: float) -> float:
         if self._dt is None or abs(dt - self._dt) > 1e-9 * max(dt, 1e-12):
             self._discretise(dt)
-        y = self._bd[0] * u + self._bd[1:] @ self._x - self._ad[1:] @ self._y
+        b, a, xs, ys = self._bd, self._ad, self._x, self._y
+        y = b[0] * u
+        for i in range(self.n):
+            y += b[i + 1] * xs[i] - a[i + 1] * ys[i]
         if self.n:
-            self._x = np.r_[u, self._x[:-1]]
-            self._y = np.r_[y, self._y[:-1]]
-        return float(y)
+            xs.insert(0, u)
+            xs.pop()
+            ys.insert(0, y)
+            ys.pop()
+        return y
 
 
 class RateLimiter:
@@ -249,9 +254,13 @@ class WorkspaceLimiter:
 
     def __call__(self, target: Target) -> tuple[Target, bool]:
         """(limited target, whether it was compressed)."""
-        a = target.as_array()
-        if not a.any() or self._reachable((a / self.knee)[None, :])[0]:
+        if target.heave == 0.0 and target.roll == 0.0 and target.pitch == 0.0:
+            return target, False
+        try:
+            self.platform.inverse(target.scaled(1.0 / self.knee))
             return target, False  # within the knee: untouched
+        except UnreachableError:
+            pass
         u = self.edge_fraction(target)
         if u <= self.knee:
             return target, False

@@ -48,6 +48,10 @@ def _wrap(a):
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), _TWO_PI)
 
 
+def _wrap_scalar(a: float) -> float:
+    return math.pi - (math.pi - a) % _TWO_PI
+
+
 def _finite(name: str, value) -> float:
     try:
         v = float(value)
@@ -265,6 +269,8 @@ class Platform:
         self._A = g.motor_points()
         self.home_height = g.home_height
         self._home_knee = np.full(3, g.home_knee_angle)
+        self._uxy = [(float(self._u[n, 0]), float(self._u[n, 1])) for n in range(3)]
+        self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
 
     def __repr__(self) -> str:
         g = self.geometry
@@ -362,14 +368,61 @@ class Platform:
             return np.asarray(previous.motor_angles, float), np.asarray(previous.knee_angles, float)
         return _finite_vec("previous", previous), None
 
+    def _solve_scalar(self, heave: float, roll: float, pitch: float):
+        """The closed form of :meth:`_solve` for one pose in plain floats (~5x faster than numpy
+        for a single pose; same operations, so the same results to rounding)."""
+        g = self.geometry
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        q = []
+        sa = sb = 0.0
+        for n in range(3):
+            cx, cy = self._cxy[n]
+            ux, uy = self._uxy[n]
+            qx = cx * cp + cy * sr * sp
+            qy = cy * cr
+            qz = -cx * sp + cy * sr * cp
+            sa += ux * qx + uy * qy
+            sb += -uy * qx + ux * qy
+            q.append((qx, qy, qz))
+        yaw = math.atan2(-sb, sa)
+        cyw, syw = math.cos(yaw), math.sin(yaw)
+        Q = []
+        x = y = 0.0
+        for n in range(3):
+            qx, qy, qz = q[n]
+            ux, uy = self._uxy[n]
+            Qx, Qy = cyw * qx - syw * qy, syw * qx + cyw * qy
+            t = -uy * Qx + ux * Qy
+            x += -uy * t
+            y += ux * t
+            Q.append((Qx, Qy, qz))
+        x *= -2.0 / 3.0
+        y *= -2.0 / 3.0
+        z = heave + self.home_height
+        C, ratio, t1, t2 = [], [], ([], []), ([], [])
+        for n in range(3):
+            Qx, Qy, qz = Q[n]
+            ux, uy = self._uxy[n]
+            Cx, Cy, Cz = x + Qx, y + Qy, z + qz
+            C.append((Cx, Cy, Cz))
+            din = g.R - (ux * Cx + uy * Cy)
+            D = math.hypot(din, Cz)
+            K = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1)
+            rt = K / D
+            ratio.append(rt)
+            gamma = math.atan2(Cz, din)
+            ac = math.acos(max(-1.0, min(1.0, rt)))
+            for b, a1 in enumerate((gamma - ac, gamma + ac)):
+                elev = math.atan2(Cz - g.l1 * math.sin(a1), din - g.l1 * math.cos(a1))
+                t2[b].append(_wrap_scalar(elev - a1))
+                t1[b].append(_wrap_scalar(a1))
+        return x, y, z, yaw, C, ratio, np.array(t1), np.array(t2)
+
     def _inverse_exact(self, target: Target, prev_t1, prev_t2, requested: Target, saturated=False) -> IKSolution:
-        s = self._solve(target.heave, target.roll, target.pitch)
-        ratio = s["ratio"][0]
+        x, y, z, yaw, C, ratio, t1, t2 = self._solve_scalar(target.heave, target.roll, target.pitch)
         for n in range(3):
             if not abs(ratio[n]) <= 1.0:
                 raise UnreachableError(n + 1, "rod", float(abs(ratio[n])), 1.0, target)
-        t1 = s["t1"][:, 0, :]  # (2, 3)
-        t2 = s["t2"][:, 0, :]
         if prev_t1 is None:
             choice = np.zeros(3, dtype=int)
         else:
@@ -385,17 +438,9 @@ class Platform:
             if abs(m[n]) > lim + LIMIT_TOLERANCE:
                 raise UnreachableError(n + 1, "motor_limit", float(m[n]), lim, target)
         m = np.clip(m, -lim, lim)  # rounding within LIMIT_TOLERANCE never leaves the limit
-        pose = Pose(
-            x=float(s["x"][0]),
-            y=float(s["y"][0]),
-            z=float(s["z"][0]),
-            roll=target.roll,
-            pitch=target.pitch,
-            yaw=float(s["yaw"][0]),
-            heave=target.heave,
-        )
+        pose = Pose(x=x, y=y, z=z, roll=target.roll, pitch=target.pitch, yaw=yaw, heave=target.heave)
         branches = tuple("home" if 0.0 < kk < math.pi else "alt" for kk in k)
-        return IKSolution(m.copy(), k.copy(), pose, s["C"][0].copy(), branches, target, requested, saturated)
+        return IKSolution(m, k.copy(), pose, np.array(C), branches, target, requested, saturated)
 
     def _reachable(self, target: Target, prev_t1, prev_t2) -> bool:
         try:
