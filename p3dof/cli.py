@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -342,6 +343,25 @@ def cmd_fake_ac(args) -> int:
     return 0
 
 
+def cmd_workspace(args) -> int:
+    from .workspace import extents, plot_workspace
+
+    platform = Platform(geometry_from_args(args))
+    ext = extents(platform).as_human()
+    if args.out:
+        ext["figure"] = str(plot_workspace(Path(args.out) / "workspace.png", platform))
+    if args.json:
+        print(json.dumps(ext, indent=2))
+    else:
+        print("pure-axis reach from home within the motor limits:")
+        print(f"  heave  {ext['heave_down_mm']:+8.2f} mm .. {ext['heave_up_mm']:+8.2f} mm")
+        print(f"  roll   +/-{ext['roll_deg']:.2f} deg")
+        print(f"  pitch  {ext['pitch_nose_up_deg']:+.2f} deg (nose up) .. {ext['pitch_nose_down_deg']:+.2f} deg (nose down)")
+        if args.out:
+            print(f"  wrote {ext['figure']}")
+    return 0
+
+
 def cmd_emulate(args) -> int:
     import time as _time
 
@@ -505,6 +525,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=9996, help="UDP port (default 9996)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="packet rate [Hz]")
     p.set_defaults(func=cmd_fake_ac)
+
+    p = sub.add_parser("workspace", help="reach of the platform (pure heave, roll, pitch) and a workspace figure")
+    p.add_argument("--out", metavar="DIR", help="write workspace.png here")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    _add_geometry_args(p)
+    p.set_defaults(func=cmd_workspace)
 
     p = sub.add_parser("emulate", help="run a device emulator (the serial protocol + stepper model)")
     g = p.add_mutually_exclusive_group()

@@ -1,0 +1,42 @@
+import json
+import math
+
+import numpy as np
+
+import p3dof
+from p3dof import workspace
+from p3dof.cli import main
+
+
+def test_extents_are_on_the_edge():
+    p = p3dof.Platform()
+    e = workspace.extents(p)
+    assert 0.05 < e.heave_up < 0.09 and -0.09 < e.heave_down < -0.04
+    assert math.radians(12) < e.roll < math.radians(25)
+    assert e.pitch_nose_up < 0 < e.pitch_nose_down
+    # at the edge one motor is at its limit, a little beyond is unreachable
+    for t in (p3dof.Target(heave=e.heave_up), p3dof.Target(roll=e.roll), p3dof.Target(pitch=e.pitch_nose_up)):
+        assert np.max(np.abs(p.inverse(t).motor_angles)) > math.radians(44.99)
+        try:
+            p.inverse(t.scaled(1.001))
+            raise AssertionError("beyond the edge must be unreachable")
+        except p3dof.UnreachableError:
+            pass
+
+
+def test_tilt_grid_consistent_with_scalar_ik():
+    p = p3dof.Platform()
+    roll, pitch, reach, use = workspace.tilt_grid(p, 0.01, n=21)
+    for i in range(0, 21, 5):
+        for j in range(0, 21, 5):
+            try:
+                sol = p.inverse(p3dof.Target(0.01, roll[j], pitch[i]))
+                assert reach[i, j] and abs(np.max(np.abs(sol.motor_angles)) - use[i, j]) < 1e-12
+            except p3dof.UnreachableError:
+                assert not reach[i, j] and np.isnan(use[i, j])
+
+
+def test_cli_workspace(tmp_path, capsys):
+    assert main(["workspace", "--out", str(tmp_path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["heave_up_mm"] > 50 and (tmp_path / "workspace.png").stat().st_size > 10000
