@@ -356,7 +356,9 @@ def cmd_workspace(args) -> int:
         print("pure-axis reach from home within the motor limits:")
         print(f"  heave  {ext['heave_down_mm']:+8.2f} mm .. {ext['heave_up_mm']:+8.2f} mm")
         print(f"  roll   +/-{ext['roll_deg']:.2f} deg")
-        print(f"  pitch  {ext['pitch_nose_up_deg']:+.2f} deg (nose up) .. {ext['pitch_nose_down_deg']:+.2f} deg (nose down)")
+        print(
+            f"  pitch  {ext['pitch_nose_up_deg']:+.2f} deg (nose up) .. {ext['pitch_nose_down_deg']:+.2f} deg (nose down)"
+        )
         if args.out:
             print(f"  wrote {ext['figure']}")
     return 0

@@ -13,7 +13,7 @@ import numpy as np
 
 from .kinematics import Platform, Target
 
-__all__ = ["Extents", "extents", "tilt_grid", "heave_range_vs_tilt", "plot_workspace"]
+__all__ = ["Extents", "extents", "heave_range_vs_tilt", "plot_workspace", "tilt_grid"]
 
 
 @dataclass(frozen=True)
@@ -96,8 +96,13 @@ def plot_workspace(path: str | Path, platform: Platform | None = None, heaves=(-
     cmap = plt.get_cmap("viridis")
     for i, h in enumerate(heaves):
         roll, pitch, reach, _ = tilt_grid(p, h, n=161)
-        ax1.contour(np.degrees(roll), np.degrees(pitch), reach.astype(float), levels=[0.5],
-                    colors=[cmap(i / max(1, len(heaves) - 1))])
+        ax1.contour(
+            np.degrees(roll),
+            np.degrees(pitch),
+            reach.astype(float),
+            levels=[0.5],
+            colors=[cmap(i / max(1, len(heaves) - 1))],
+        )
         ax1.plot([], [], color=cmap(i / max(1, len(heaves) - 1)), label=f"heave {h * 1e3:+.0f} mm")
     ax1.set_xlabel("roll [deg] (+ right side down)")
     ax1.set_ylabel("pitch [deg] (+ nose down)")
