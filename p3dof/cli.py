@@ -364,6 +364,30 @@ def cmd_workspace(args) -> int:
     return 0
 
 
+def cmd_scene(args) -> int:
+    from . import scene
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    vis, rows = scene.reference_scene()
+    try:
+        html = out / "reference_poses.html"
+        html.write_text(vis.static_html())
+    finally:
+        scene.close(vis)
+    res = {"html": str(html), "poses": rows, "max_dC_m": max(r["max_dC_m"] for r in rows)}
+    if args.screenshot:
+        res["png"] = str(scene.screenshot(html, out / "reference_poses.png"))
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print("reference poses: p3dof closed form (links) vs MuJoCo assembly (red C_n spheres)")
+        for r in rows:
+            print(f"  {r['name']:<26} max |C_n(p3dof) - C_n(reference)| = {r['max_dC_m']:.2e} m")
+        print(f"  wrote {html}" + (f" and {res['png']}" if "png" in res else ""))
+    return 0
+
+
 def cmd_emulate(args) -> int:
     import time as _time
 
@@ -533,6 +557,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     _add_geometry_args(p)
     p.set_defaults(func=cmd_workspace)
+
+    p = sub.add_parser("scene", help="meshcat scene of the reference poses vs p3dof's solution (HTML, PNG)")
+    p.add_argument("--out", default="scene-out", metavar="DIR", help="output folder (default scene-out)")
+    p.add_argument("--screenshot", action="store_true", help="also render a PNG with headless Chromium")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("emulate", help="run a device emulator (the serial protocol + stepper model)")
     g = p.add_mutually_exclusive_group()

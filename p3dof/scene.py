@@ -1,0 +1,173 @@
+"""3-D scenes in meshcat: the mechanism as p3dof solves it, next to the reference ("CAD") poses.
+
+``reference_scene()`` draws every reference situation of ``robot_description/reference_poses.yaml``
+side by side: the links from p3dof's closed-form IK of the reference plate pose (steel cranks,
+aluminium rods, blue plate) and, as red spheres, the C_n points MuJoCo assembled. They coincide when
+the kinematics agree; the returned report gives the largest distance. ``static_html`` writes a
+self-contained page; ``screenshot`` renders it with headless Chromium.
+
+meshcat needs its server (started and stopped here); Chromium is Debian's ``chromium``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .kinematics import Platform
+
+__all__ = ["chromium_path", "draw_platform", "reference_scene", "screenshot"]
+
+_COLORS = {"steel": 0x9A9AA5, "rod": 0xD0D0D6, "plate": 0x3F5A8C, "base": 0x555555, "ref": 0xE0202A, "motor": 0x222222}
+
+
+def _meshcat():
+    try:
+        import meshcat
+        import meshcat.geometry as g
+        import meshcat.transformations as tf
+    except ImportError as e:  # pragma: no cover
+        raise ImportError("3-D scenes need meshcat: pip install meshcat") from e
+    return meshcat, g, tf
+
+
+def _segment_transform(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Transform placing a meshcat cylinder (axis +y, centred) between p and q."""
+    d = q - p
+    L = float(np.linalg.norm(d))
+    y = d / L
+    a = np.cross([0.0, 1.0, 0.0], y)
+    s, c = float(np.linalg.norm(a)), float(y[1])
+    T = np.eye(4)
+    if s > 1e-12:
+        k = a / s
+        K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        T[:3, :3] = np.eye(3) + s * K + (1 - c) * K @ K
+    elif c < 0:
+        T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = (p + q) / 2
+    return T
+
+
+def draw_platform(vis, platform: Platform, motor_angles, knee_angles, pose, offset=(0.0, 0.0, 0.0)) -> None:
+    """Draw the mechanism for given joint angles and plate pose under ``vis`` (a meshcat path)."""
+    _, g, tf = _meshcat()
+    off = np.asarray(offset, float)
+    geo = platform.geometry
+
+    def mat(name, opacity=1.0):
+        return g.MeshLambertMaterial(color=_COLORS[name], opacity=opacity, transparent=opacity < 1)
+
+    base = tf.translation_matrix(off + np.array([0.0, 0.0, -0.11]))
+    vis["base"].set_object(g.Cylinder(0.02, geo.R + 0.08), mat("base", 0.6))
+    vis["base"].set_transform(base @ tf.rotation_matrix(math.pi / 2, [1, 0, 0]))
+    B, C = platform.leg_points(motor_angles, knee_angles)
+    A = geo.motor_points()
+    for n in range(3):
+        az = geo.azimuths[n]
+        vis[f"motor{n + 1}"].set_object(g.Box([0.086, 0.14, 0.086]), mat("motor"))
+        vis[f"motor{n + 1}"].set_transform(
+            tf.translation_matrix(off + A[n] + 0.08 * np.array([-math.sin(az), math.cos(az), 0]))
+            @ tf.rotation_matrix(az, [0, 0, 1])
+        )
+        vis[f"crank{n + 1}"].set_object(g.Cylinder(geo.l1, 0.012), mat("steel"))
+        vis[f"crank{n + 1}"].set_transform(_segment_transform(off + A[n], off + B[n]))
+        vis[f"rod{n + 1}"].set_object(g.Cylinder(geo.l2, 0.01), mat("rod"))
+        vis[f"rod{n + 1}"].set_transform(_segment_transform(off + B[n], off + C[n]))
+        vis[f"knee{n + 1}"].set_object(g.Sphere(0.016), mat("steel"))
+        vis[f"knee{n + 1}"].set_transform(tf.translation_matrix(off + B[n]))
+    T = pose.homogeneous()
+    T[:3, 3] += off
+    vis["plate"].set_object(g.Cylinder(0.012, geo.r + 0.04), mat("plate", 0.85))
+    vis["plate"].set_transform(T @ tf.translation_matrix([0, 0, 0.006]) @ tf.rotation_matrix(math.pi / 2, [1, 0, 0]))
+    vis["seat_back"].set_object(g.Box([0.04, 0.34, 0.30]), mat("motor", 0.5))
+    vis["seat_back"].set_transform(T @ tf.translation_matrix([-0.18, 0, 0.17]))
+
+
+def reference_scene(vis=None, platform: Platform | None = None, spacing: float = 0.85):
+    """Draw all reference poses in a grid; return (visualizer, report rows).
+
+    Each row: name, the largest distance [m] between p3dof's C_n (closed-form IK of the reference
+    pose) and MuJoCo's reference C_n.
+    """
+    meshcat, g, tf = _meshcat()
+    from . import reference
+
+    platform = platform or Platform()
+    if vis is None:
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat announces its URL on stdout
+            vis = meshcat.Visualizer()
+    refs = reference.load()
+    cols = 4
+    rows = []
+    for i, ref in enumerate(refs):
+        off = np.array([-(i // cols) * spacing, (i % cols - (cols - 1) / 2) * spacing, 0.0])
+        sol = platform.inverse(ref.pose.target)
+        node = vis["references"][ref.name]
+        draw_platform(node["p3dof"], platform, sol.motor_angles, sol.knee_angles, sol.pose, off)
+        for n in range(3):
+            node["cad"][f"C{n + 1}"].set_object(g.Sphere(0.03), g.MeshLambertMaterial(color=_COLORS["ref"]))
+            node["cad"][f"C{n + 1}"].set_transform(tf.translation_matrix(off + ref.ball_points[n]))
+        rows.append(
+            {"name": ref.name, "max_dC_m": float(np.max(np.linalg.norm(sol.ball_points - ref.ball_points, axis=1)))}
+        )
+    # meshcat's camera lives in a y-up frame: position (x, height, -y)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [1.3, 1.5, 0.0])
+    vis["/Grid"].set_property("visible", False)
+    return vis, rows
+
+
+def chromium_path() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+def screenshot(html: str | Path, png: str | Path, size=(1200, 800), budget_ms: int = 5000) -> Path:
+    """Render a page with headless Chromium (software WebGL) to a PNG.
+
+    Raises:
+        FileNotFoundError: No Chromium on PATH (Debian: ``apt-get install chromium``).
+    """
+    exe = chromium_path()
+    if exe is None:
+        raise FileNotFoundError("headless Chromium not found (Debian package 'chromium')")
+    png = Path(png).resolve()
+    with tempfile.TemporaryDirectory() as prof:
+        cmd = [
+            exe,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--no-first-run",
+            "--disable-quic",
+            f"--user-data-dir={prof}",
+            "--enable-unsafe-swiftshader",
+            "--use-angle=swiftshader",
+            f"--virtual-time-budget={budget_ms}",
+            f"--screenshot={png}",
+            f"--window-size={size[0]},{size[1]}",
+            Path(html).resolve().as_uri(),
+        ]
+        subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return png
+
+
+def close(vis) -> None:
+    """Stop the meshcat server a Visualizer started."""
+    proc = getattr(getattr(vis, "window", None), "server_proc", None)
+    if proc is not None:
+        proc.kill()
+        proc.wait(timeout=5)
