@@ -393,6 +393,12 @@ def cmd_emulate(args) -> int:
 
     from .driver.emulator import Emulator, Faults
 
+    import signal
+
+    def _term(signum, frame):  # `kill` / a supervisor: shut down like Ctrl-C (log flushed and closed)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _term)
     faults = Faults(drop=args.drop, corrupt=args.corrupt, delay=args.delay, disconnect_after=args.disconnect_after)
     emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, log=args.log)
     emu.start()

@@ -190,6 +190,8 @@ class EmulatedDevice:
                 self._last_setpoint = time.monotonic()
                 if self._log_writer:
                     self._log_writer.writerow([f"{time.monotonic() - self._t0:.4f}", f.seq, *steps, *self.positions])
+                    if self.accepted % 100 == 0:
+                        self._log.flush()
                 return b""  # setpoints are not acknowledged one by one (STATUS counts them)
             if f.type == T.CONFIGURE:
                 cfg = P.Config.decode(f.payload)
