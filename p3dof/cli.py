@@ -389,11 +389,10 @@ def cmd_scene(args) -> int:
 
 
 def cmd_emulate(args) -> int:
+    import signal
     import time as _time
 
     from .driver.emulator import Emulator, Faults
-
-    import signal
 
     def _term(signum, frame):  # `kill` / a supervisor: shut down like Ctrl-C (log flushed and closed)
         raise KeyboardInterrupt
