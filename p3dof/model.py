@@ -159,6 +159,54 @@ def _pose_from_homogeneous(T: np.ndarray, home_height: float) -> Pose:
     return Pose(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw, float(p[2] - home_height))
 
 
+def gauss_newton(
+    evaluate, q: np.ndarray, free, tol: float, max_iterations: int, engine: str, motor_angles, max_step: float = 0.5
+) -> np.ndarray:
+    """Drive a closure residual to zero by moving the joints ``free`` (Gauss-Newton, least squares).
+
+    Args:
+        evaluate: ``q -> (residual (k,), Jacobian (k, nv))``.
+        q: Start (modified copy returned).
+        free: Indices of q (= of v, all joints are 1-DoF) that may move.
+        max_step: Largest joint change per iteration [rad].
+
+    Raises:
+        AssemblyError: Not below ``tol`` [m] within ``max_iterations``.
+    """
+    q = np.array(q, float)
+    err = float("inf")
+    for it in range(max_iterations + 1):
+        r, J = evaluate(q)
+        err = float(np.max(np.abs(r))) if len(r) else 0.0
+        if err <= tol:
+            return q
+        if it == max_iterations:
+            break
+        dq = np.linalg.lstsq(J[:, free], -r, rcond=None)[0]
+        q[free] += min(1.0, max_step / max(1e-12, float(np.max(np.abs(dq))))) * dq
+    raise AssemblyError(
+        f"{engine} assembly did not converge in {max_iterations} iterations (residual {err:.3e} m)",
+        motor_angles,
+        err,
+        max_iterations,
+    )
+
+
+def equality_residual(model, data, q) -> tuple[np.ndarray, np.ndarray]:
+    """MuJoCo's equality-constraint residual ``efc_pos`` and Jacobian ``efc_J`` rows at q (dense
+    Jacobian required: ``model.opt.jacobian = mjJAC_DENSE``)."""
+    import mujoco as mj
+
+    data.qpos[:] = q
+    mj.mj_kinematics(model, data)
+    mj.mj_comPos(model, data)
+    mj.mj_makeConstraint(model, data)
+    rows = data.efc_type[: data.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY
+    r = data.efc_pos[: data.nefc][rows]
+    J = data.efc_J[: data.nefc * model.nv].reshape(data.nefc, model.nv)[rows]
+    return r, J
+
+
 def _homotopy(assemble_from, motor_angles: np.ndarray, q0, home: np.ndarray, max_substep: float = 0.15):
     """Assemble along a path of motor angles from home (when no warm start is given), so that
     Newton stays on the home assembly mode instead of jumping to another one."""
@@ -338,27 +386,7 @@ class PinocchioModel:
     def _newton(self, m: np.ndarray, q: np.ndarray, tol: float, max_iterations: int) -> np.ndarray:
         q = q.copy()
         q[self.motor_idx] = m
-        err = float("inf")
-        for it in range(max_iterations + 1):
-            r, J = self.closure_and_jacobian(q)
-            err = float(np.max(np.abs(r)))
-            if err <= tol:
-                return q
-            if it == max_iterations:
-                break
-            Jp = J[:, self.passive_idx]
-            try:
-                dq = np.linalg.solve(Jp, -r)
-            except np.linalg.LinAlgError:
-                raise AssemblyError("singular closure Jacobian", m, err, it) from None
-            step = min(1.0, 0.5 / max(1e-12, float(np.max(np.abs(dq)))))  # at most 0.5 rad per step
-            q[self.passive_idx] += step * dq
-        raise AssemblyError(
-            f"Pinocchio assembly did not converge in {max_iterations} iterations (residual {err:.3e} m)",
-            m,
-            err,
-            max_iterations,
-        )
+        return gauss_newton(self.closure_and_jacobian, q, self.passive_idx, tol, max_iterations, "Pinocchio", m)
 
     def forward(self, motor_angles, q0=None) -> tuple[Pose, np.ndarray]:
         """Plate pose and full q for given motor angles (via :meth:`assemble`)."""
@@ -485,29 +513,17 @@ class MujocoModel:
         return _homotopy(lambda mm, q: self._newton(mm, q, tol, max_iterations), m, q0, self.home_configuration())
 
     def _newton(self, m: np.ndarray, q: np.ndarray, tol: float, max_iterations: int) -> np.ndarray:
-        mj = self._mj
         model = self._assembly_model(m)
-        data = mj.MjData(model)
-        err = float("inf")
-        for it in range(max_iterations + 1):
-            data.qpos[:] = q
-            mj.mj_forward(model, data)
-            rows = data.efc_type[: data.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY
-            r = data.efc_pos[: data.nefc][rows]
-            J = data.efc_J[: data.nefc * model.nv].reshape(data.nefc, model.nv)[rows]
-            err = float(np.max(np.abs(r)))
-            if err <= tol:
-                return q
-            if it == max_iterations:
-                break
-            dq = np.linalg.lstsq(J, -r, rcond=None)[0]
-            step = min(1.0, 0.5 / max(1e-12, float(np.max(np.abs(dq)))))
-            q = q + step * dq
-        raise AssemblyError(
-            f"MuJoCo assembly did not converge in {max_iterations} iterations (residual {err:.3e} m)",
-            m,
-            err,
+        data = self._mj.MjData(model)
+        # all joints move: the motors are pulled onto their targets by the joint equalities
+        return gauss_newton(
+            lambda q: equality_residual(model, data, q),
+            np.array(q, float),
+            np.arange(model.nv),
+            tol,
             max_iterations,
+            "MuJoCo",
+            m,
         )
 
     def forward(self, motor_angles, q0=None) -> tuple[Pose, np.ndarray]:

@@ -21,7 +21,7 @@ import numpy as np
 
 from p3dof.exceptions import InvalidOptionError, QPError
 from p3dof.kinematics import Target
-from p3dof.model import JOINT_NAMES, MOTOR_JOINTS, MujocoModel
+from p3dof.model import JOINT_NAMES, MOTOR_JOINTS, MujocoModel, equality_residual, gauss_newton
 
 from .base import MOTOR_Q, Solver
 from .task import task_error, task_jacobian
@@ -108,6 +108,7 @@ class MinkSolver(Solver):
         if tuple(self.mjm.joint_names) != JOINT_NAMES:
             raise RuntimeError("MuJoCo joint order differs from JOINT_NAMES")
         self.cfg = mink.Configuration(model)
+        self._free = np.setdiff1d(np.arange(model.nv), MOTOR_Q)
         TaskCls, AccCls = _make_task_class()
         self.task = TaskCls(model, g.home_height)
         self.closure = mink.EqualityConstraintTask(model, cost=1.0)
@@ -152,19 +153,7 @@ class MinkSolver(Solver):
 
     def _project(self, q: np.ndarray) -> np.ndarray:
         """Close the loops with MuJoCo's efc_pos/efc_J, passive joints only."""
-        mj = self._mj
         model, data = self.cfg.model, self.cfg.data
-        q = q.copy()
-        free = np.setdiff1d(np.arange(model.nv), MOTOR_Q)
-        for _ in range(20):
-            data.qpos[:] = q
-            mj.mj_kinematics(model, data)
-            mj.mj_comPos(model, data)
-            mj.mj_makeConstraint(model, data)
-            rows = data.efc_type[: data.nefc] == mj.mjtConstraint.mjCNSTR_EQUALITY
-            r = data.efc_pos[: data.nefc][rows]
-            if np.max(np.abs(r)) <= 1e-13:
-                break
-            J = data.efc_J[: data.nefc * model.nv].reshape(data.nefc, model.nv)[rows][:, free]
-            q[free] += np.linalg.lstsq(J, -r, rcond=None)[0]
-        return q
+        return gauss_newton(
+            lambda q: equality_residual(model, data, q), q, self._free, 1e-13, 20, "MuJoCo (mink)", q[MOTOR_Q]
+        )
