@@ -60,6 +60,7 @@ class DeviceStats:
     nacks: int = 0
     reconnects: int = 0
     write_errors: int = 0
+    dropped_offline: int = 0
 
 
 def _is_real_serial(url: str) -> bool:
@@ -231,10 +232,12 @@ class Device:
             self._shutdown()
 
     # --------------------------------------------------------------------- I/O
-    def _send(self, msg_type, payload: bytes = b"") -> int:
+    def _send(self, msg_type, payload: bytes = b"", waiter: threading.Event | None = None) -> int:
         with self._wlock:
             self._seq = (self._seq + 1) & 0xFF
             seq = self._seq
+            if waiter is not None:  # registered before the frame leaves, so the answer cannot race it
+                self._pending[seq] = waiter
             frame = P.encode_frame(msg_type, seq, payload)
             port = self._port
             if port is None:
@@ -250,12 +253,7 @@ class Device:
     def command(self, msg_type, payload: bytes = b"", timeout: float | None = None) -> P.Frame:
         """Send a command and wait for its ACK; raises :class:`DeviceError` on NACK or timeout."""
         ev = threading.Event()
-        with self._wlock:
-            nxt = (self._seq + 1) & 0xFF
-            self._pending[nxt] = ev
-        seq = self._send(msg_type, payload)
-        if seq != nxt:  # another thread sent in between: re-key
-            self._pending[seq] = self._pending.pop(nxt)
+        seq = self._send(msg_type, payload, waiter=ev)
         if not ev.wait(self.timeout if timeout is None else timeout):
             self._pending.pop(seq, None)
             raise DeviceTimeout(f"{self.url}: no answer to {P.MsgType(msg_type).name}")
@@ -340,9 +338,12 @@ class Device:
                     self._slot_cv.wait(wait)
                 steps, self._slot = self._slot, None
             try:
-                if steps is not None and self._connected.is_set() and not self.estopped:
-                    self._send(P.MsgType.SETPOINT, P.SETPOINT.pack(*steps))
-                    self.stats.setpoints_sent += 1
+                if steps is not None:
+                    if self._connected.is_set() and not self.estopped:
+                        self._send(P.MsgType.SETPOINT, P.SETPOINT.pack(*steps))
+                        self.stats.setpoints_sent += 1
+                    else:
+                        self.stats.dropped_offline += 1  # link down or e-stop: counted, not sent
                 if time.monotonic() >= next_status and self._port is not None:
                     self._send(P.MsgType.STATUS_REQUEST)
                     next_status = time.monotonic() + self.status_interval
