@@ -224,16 +224,39 @@ class WorkspaceLimiter:
         self.knee = knee
         self.L = 1.0 - margin
         self._grid = np.linspace(0.0, 2.0, 33)[1:]
+        self._last: tuple[np.ndarray, float] | None = None  # (direction, edge) of the last search
 
     def _reachable(self, pts: np.ndarray) -> np.ndarray:
-        return self.platform.inverse_batch(pts[:, 0], pts[:, 1], pts[:, 2]).reachable
+        return self.platform.reachable(pts[:, 0], pts[:, 1], pts[:, 2])
 
     def edge_distance(self, direction: np.ndarray) -> float:
-        """Normalised distance from home to the workspace edge along a unit ``direction``."""
+        """Normalised distance from home to the workspace edge along a unit ``direction``.
+
+        The same direction always gives the same edge (cached), so the limit is exactly monotone
+        along a ray; a direction close to the previous one starts from a narrow bracket around the
+        previous edge (two batches instead of three).
+        """
+        last = self._last
+        if last is not None and np.array_equal(last[0], direction):
+            return last[1]
         n = direction * self.SCALE
-        lam = self._grid
-        lo = 0.0
-        for _ in range(3):
+        lam, rounds, lo = self._grid, 3, 0.0
+        if last is not None and float(np.dot(last[0], direction)) > 0.999 and 0.0 < last[1] < self._grid[-1]:
+            e = last[1]
+            lam = np.linspace(0.95 * e, 1.05 * e, 26)
+            ok = self._reachable(lam[:, None] * n[None, :])
+            if ok[0] and not ok[-1]:
+                i = int(np.argmin(ok))
+                lam, rounds = np.linspace(lam[i - 1], lam[i], 27)[1:-1], 1
+                lo = float(lam[0]) - (lam[1] - lam[0])
+            else:
+                lam = self._grid
+        edge = self._search(n, lam, rounds, lo)
+        self._last = (direction.copy(), edge)
+        return edge
+
+    def _search(self, n: np.ndarray, lam: np.ndarray, rounds: int, lo: float) -> float:
+        for _ in range(rounds):
             ok = self._reachable(lam[:, None] * n[None, :])
             if ok.all():
                 return float(lam[-1])

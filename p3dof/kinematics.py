@@ -270,6 +270,12 @@ class Platform:
         self.home_height = g.home_height
         self._home_knee = np.full(3, g.home_knee_angle)
         self._uxy = [(float(self._u[n, 0]), float(self._u[n, 1])) for n in range(3)]
+        vx, vy = self._v[:, 0], self._v[:, 1]
+        z0 = np.zeros(3)
+        self._Kv = np.stack(
+            [np.stack([z0, z0, vy], 1), np.stack([z0, z0, -vx], 1), np.stack([-vy, vx, z0], 1)], 1
+        )  # K_n = [v_n]x with v_n = (vx, vy, 0)
+        self._Kv2 = self._Kv @ self._Kv
         self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
 
     def __repr__(self) -> str:
@@ -470,6 +476,38 @@ class Platform:
                 hi = mid
         return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, target, saturated=True)
 
+    def reachable(self, heave, roll, pitch) -> np.ndarray:
+        """Vectorised reachability only (home branch, motor limits), (N,) bool.
+
+        A lean form of :meth:`inverse_batch` for searches (the soft workspace limit): the same
+        closed form, without knee angles, poses or reasons.
+        """
+        g = self.geometry
+        with np.errstate(invalid="ignore"):
+            roll = np.asarray(roll, float)[:, None]
+            pitch = np.asarray(pitch, float)[:, None]
+            cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+            cx, cy = self._c[:, 0], self._c[:, 1]
+            ux, uy = self._u[:, 0], self._u[:, 1]
+            qx = cx * cp + cy * sr * sp
+            qy = cy * cr
+            qz = -cx * sp + cy * sr * cp
+            yaw = np.arctan2((uy * qx - ux * qy).sum(axis=1), (ux * qx + uy * qy).sum(axis=1))[:, None]
+            cyw, syw = np.cos(yaw), np.sin(yaw)
+            Qx = cyw * qx - syw * qy
+            Qy = syw * qx + cyw * qy
+            t = -uy * Qx + ux * Qy
+            x = -(2.0 / 3.0) * (-uy * t).sum(axis=1, keepdims=True)
+            y = -(2.0 / 3.0) * (ux * t).sum(axis=1, keepdims=True)
+            din = g.R - (ux * (x + Qx) + uy * (y + Qy))
+            dz = np.asarray(heave, float)[:, None] + self.home_height + qz
+            D2 = din * din + dz * dz
+            D = np.sqrt(D2)
+            ratio = (D2 + g.l1**2 - g.l2**2) / (2.0 * g.l1 * D)
+            t1 = np.arctan2(dz, din) - np.arccos(np.clip(ratio, -1.0, 1.0))
+            ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1)) <= g.motor_limit + LIMIT_TOLERANCE)
+        return ok.all(axis=1)
+
     # --------------------------------------------------------------------- batch inverse
     def inverse_batch(self, heave, roll, pitch) -> BatchIKSolution:
         """Vectorised closed-form IK over N poses (home branch), no exception per pose.
@@ -545,20 +583,19 @@ class Platform:
     def rod_end_misalignment(self, motor_angles, knee_angles, plate_rotation) -> np.ndarray:
         """Rotation of each rod end (ball joint C_n) away from its home orientation [rad], (3,).
 
-        The relative rotation between rod n (frame Rz(azimuth) Ry(theta_n1 + theta_n2)) and the
-        plate, compared with the same relative rotation at home; the angle of the difference is
-        what a rod-end bearing must accommodate.
+        Rod n's frame is Rz(azimuth) Ry(theta_n1 + theta_n2); the rod-end bearing sees the plate
+        relative to it. Compared with home, that relative rotation differs by
+        D_n = Rz(az) Ry(e0 - e_n) Rz(-az) R_plate, a rotation by (e0 - e_n) about the leg-plane
+        normal followed by the plate's; its angle is the misalignment.
         """
         m = np.asarray(motor_angles, float)
         k = np.asarray(knee_angles, float)
-        e0 = self.geometry.home_knee_angle
-        out = np.empty(3)
-        for n, az in enumerate(self.geometry.azimuths):
-            R_rod = rotation_zyx(0.0, m[n] + k[n], az)
-            R_rod0 = rotation_zyx(0.0, e0, az)
-            D = (R_rod0.T @ np.eye(3)).T @ (R_rod.T @ plate_rotation)
-            out[n] = math.acos(max(-1.0, min(1.0, (np.trace(D) - 1.0) / 2.0)))
-        return out
+        d = self.geometry.home_knee_angle - (m + k)  # (3,)
+        Kn = self._Kv  # (3, 3, 3) cross-product matrices of the leg-plane normals
+        s, c = np.sin(d)[:, None, None], np.cos(d)[:, None, None]
+        M = np.eye(3)[None] + s * Kn + (1.0 - c) * self._Kv2
+        tr = np.einsum("nij,ji->n", M, np.asarray(plate_rotation, float))
+        return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
 
     def closure_residuals(self, motor_angles, knee_angles) -> np.ndarray:
         """Eq. (13) residuals |C_iC_j| - sqrt(3) r for pairs (1,2), (1,3), (3,2) [m]."""

@@ -353,6 +353,18 @@ class PinocchioModel:
         """Plate pose (frame ``plate``) for joint vector q."""
         return _pose_from_homogeneous(self.frame_placement(q, "plate"), self.home_height)
 
+    def evaluate(self, q) -> tuple[Pose, np.ndarray]:
+        """Plate pose and world-frame closure residual [m] from one kinematics pass."""
+        pin = self._pin
+        q = np.asarray(q, float)
+        pin.forwardKinematics(self.model, self.data, q)
+        out = []
+        for cm, cd in zip(self._cms, self._cds):
+            cm.calc(self.model, self.data, cd)
+            out.append(cd.oMc1.rotation @ np.array(cd.constraint_position_error))
+        T = pin.updateFramePlacement(self.model, self.data, self.plate_frame).homogeneous
+        return _pose_from_homogeneous(T, self.home_height), np.concatenate(out)
+
     def ball_points(self, q) -> np.ndarray:
         """C_n from the plate side (frames ``plate_c1..3``), shape (3, 3) [m]."""
         pin = self._pin

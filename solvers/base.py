@@ -287,9 +287,6 @@ class Solver(abc.ABC):
                 limited.append(f"motor{n + 1}:accel")
         return q, tuple(limited)
 
-    def _plate(self, q: np.ndarray):
-        return self._referee.plate_pose(q)
-
     def _task_error(self, q: np.ndarray, target: Target) -> np.ndarray:
         T = self._referee.frame_placement(q, "plate")
         roll, pitch, _ = euler_zyx(T[:3, :3])
@@ -297,9 +294,9 @@ class Solver(abc.ABC):
 
     def _result(self, target: Target, iters: int, elapsed: float, limited: tuple[str, ...]) -> Result:
         q = self._q.copy()
-        pose = self._plate(q)
+        pose, res = self._referee.evaluate(q)
         err = np.array([pose.heave - target.heave, pose.roll - target.roll, pose.pitch - target.pitch])
-        closure = float(np.max(np.abs(self._referee.closure_residual(q))))
+        closure = float(np.max(np.abs(res)))
         warnings = []
         k = q[KNEE_Q]
         mis = self.platform.rod_end_misalignment(q[MOTOR_Q], k, pose.rotation)

@@ -249,3 +249,29 @@ def test_rotation_round_trip():
         R = p3dof.rotation_zyx(r, p, y)
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
         np.testing.assert_allclose(p3dof.euler_zyx(R), (r, p, y), atol=1e-12)
+
+
+def test_rod_end_misalignment(platform):
+    h = platform.inverse(Target())
+    np.testing.assert_allclose(
+        platform.rod_end_misalignment(h.motor_angles, h.knee_angles, h.pose.rotation), 0, atol=1e-7
+    )
+    # pure heave: the plate stays level, each rod end turns by the change of the rod's elevation
+    s = platform.inverse(Target(heave=0.03))
+    e0 = platform.geometry.home_knee_angle
+    np.testing.assert_allclose(
+        platform.rod_end_misalignment(s.motor_angles, s.knee_angles, s.pose.rotation),
+        np.abs(s.motor_angles + s.knee_angles - e0),
+        atol=1e-12,
+    )
+    # a tilt adds to it: the rod ends of the tilted legs see more than the heave alone
+    t = platform.inverse(Target(0.0, 10 * DEG, 0.0))
+    mis = platform.rod_end_misalignment(t.motor_angles, t.knee_angles, t.pose.rotation)
+    assert np.all(mis > 0) and mis.max() < 45 * DEG
+
+
+@given(st.lists(targets(max_heave=0.1, max_angle_deg=30), min_size=1, max_size=40))
+def test_lean_reachable_matches_batch(ts):
+    platform = p3dof.Platform()
+    h, r, p = ([getattr(t, k) for t in ts] for k in ("heave", "roll", "pitch"))
+    np.testing.assert_array_equal(platform.reachable(h, r, p), platform.inverse_batch(h, r, p).reachable)
