@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench notebooks-strip clean
+.PHONY: demo test test-slow lint bench notebooks-strip firmware clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,10 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_kinematics.py
 	$(PY) benchmarks/bench_models.py
 	$(PY) -m solvers.benchmark
+
+firmware:
+	$(MAKE) -C firmware
+	$(MAKE) -C firmware sim
 
 notebooks-strip: $(STAMP)
 	$(PY) notebooks/strip_outputs.py

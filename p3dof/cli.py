@@ -427,13 +427,16 @@ def cmd_device(args) -> int:
 
     dev = Device(args.url, baudrate=args.baud, enable=args.action in ("jog", "home"))
     dev.open()
+    rc = 0
     try:
         if args.action == "home":
             ok = dev.home(timeout=args.timeout)
             print("home reached" if ok else "home NOT reached within the timeout")
+            rc = 0 if ok else 1
         elif args.action == "park":
             ok = dev.park(timeout=args.timeout)
             print("parked" if ok else "park NOT completed within the timeout")
+            rc = 0 if ok else 1
         elif args.action == "jog":
             if args.motor not in (1, 2, 3):
                 raise ValueError("--motor must be 1, 2 or 3")
@@ -477,7 +480,7 @@ def cmd_device(args) -> int:
         # jog leaves the motor where it was sent (the device's own watchdog eases it home after its
         # timeout); the other actions leave the platform parked or untouched.
         dev.close(park=False)
-    return 0
+    return rc
 
 
 def _add_run_args(p, with_source: bool) -> None:

@@ -190,12 +190,12 @@ def test_cli_emulator_device_commands_and_run(tmp_path):
         )
         assert r.returncode == 0, r.stderr
         reached = float(r.stdout.split("motor 2 at ")[1].split()[0])
-        assert abs(reached - 10.0) <= 0.225 + 1e-9  # one 1/8 microstep of a 1.8 deg motor
+        assert abs(reached - 10.0) <= 0.225 + 1e-9, r.stdout  # one 1/8 microstep of a 1.8 deg motor
         for action in ("home", "park"):
             r = subprocess.run(
                 [sys.executable, "-m", "p3dof", "device", action, url], capture_output=True, text=True, timeout=30
             )
-            assert r.returncode == 0, r.stderr
+            assert r.returncode == 0, r.stdout + r.stderr
         r = subprocess.run(
             [sys.executable, "-m", "p3dof", "run", "--source", "sample", "--device", url, "--duration", "3", "--json"],
             capture_output=True,
@@ -205,11 +205,12 @@ def test_cli_emulator_device_commands_and_run(tmp_path):
         assert r.returncode == 0, r.stderr
         s = json.loads(r.stdout)
         dev = s["device"]
-        assert dev["device_rejected"] == 0 and dev["device_lost"] == 0 and dev["device_crc_errors"] == 0
-        assert s["limit_violations"] == 0 and s["rate_violations"] == 0
-        assert s["tracking_rms_deg"] < 2.0  # the emulated positions follow the commands
+        why = json.dumps(s, indent=1)
+        assert dev["device_rejected"] == 0 and dev["device_lost"] == 0 and dev["device_crc_errors"] == 0, why
+        assert s["limit_violations"] == 0 and s["rate_violations"] == 0, why
+        assert s["tracking_rms_deg"] < 2.0, why  # the emulated positions follow the commands
     finally:
         emu.terminate()
         emu.wait(timeout=10)
     rows = log.read_text().splitlines()
-    assert len(rows) > 250
+    assert len(rows) > 250, len(rows)

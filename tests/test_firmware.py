@@ -1,0 +1,140 @@
+"""The real firmware, compiled for the ATmega328P, running on simavr, driven by the host driver
+over the pty simavr bridges UART0 to."""
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from p3dof.driver import Device
+from p3dof.driver import protocol as P
+
+ROOT = Path(__file__).resolve().parent.parent
+FW = ROOT / "firmware"
+PTY = "/tmp/simavr-uart0"
+
+missing = [t for t in ("avr-gcc", "avr-size", "make") if shutil.which(t) is None]
+if not Path("/usr/share/arduino/Arduino.mk").exists():
+    missing.append("arduino-mk")
+if not Path("/usr/include/simavr/sim_avr.h").exists():
+    missing.append("libsimavr-dev")
+pytestmark = pytest.mark.skipif(
+    bool(missing), reason=f"firmware toolchain missing ({', '.join(missing)}); .ci/run installs it"
+)
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fw")
+    r = subprocess.run(["make", "-C", str(FW), f"OBJDIR={out}/build"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    elf = out / "build" / "p3dof_controller.elf"
+    sim = out / "p3dof_sim"
+    r = subprocess.run(
+        [
+            "gcc",
+            "-O2",
+            "-I/usr/include/simavr",
+            "-o",
+            str(sim),
+            str(FW / "sim" / "harness.c"),
+            "-lsimavrparts",
+            "-lsimavr",
+            "-lpthread",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    return elf, sim, out
+
+
+@pytest.fixture
+def firmware(build):
+    elf, sim, out = build
+    log = out / f"steps-{time.monotonic_ns()}.log"
+    proc = subprocess.Popen([str(sim), str(elf), str(log)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not os.path.exists(PTY):
+        time.sleep(0.05)
+    assert os.path.exists(PTY), "simavr did not create its pty"
+    yield PTY, log, proc
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def _counts(log):
+    last = log.read_text().strip().splitlines()[-1].split()
+    return [int(x) for x in last[1:]]
+
+
+def test_fits_the_atmega328p(build):
+    elf, _, _ = build
+    r = subprocess.run(["avr-size", "--format=avr", "--mcu=atmega328p", str(elf)], capture_output=True, text=True)
+    flash = int(re.search(r"Program:\s+(\d+)", r.stdout).group(1))
+    ram = int(re.search(r"Data:\s+(\d+)", r.stdout).group(1))
+    assert flash < 32256 - 2048 and ram < 1024, r.stdout  # room for the bootloader and the stack
+
+
+def test_handshake_stream_and_step_pulses(firmware):
+    url, log, _ = firmware
+    with Device(url, reset_wait=0) as dev:
+        assert dev.hello.protocol == P.PROTOCOL_VERSION and dev.hello.firmware == (0, 1, 0)
+        for i in range(190):  # the last 40 hold the final target (the device watchdog wants a stream)
+            dev.send_setpoint(np.radians([20 * math.sin(min(i, 150) / 30), 12, -8]) * min(1.0, i / 40))
+            time.sleep(0.01)
+        s = dev.request_status()
+        assert s.accepted == dev.stats.setpoints_sent and s.rejected == 0 and s.lost == 0 and s.crc_errors == 0
+        assert s.positions == s.targets and s.has(P.Flags.ENABLED) and s.has(P.Flags.CONFIGURED)
+        assert abs(s.positions[1] - round(math.radians(12) / dev.step_angle)) <= 1
+        time.sleep(0.1)
+        # the STEP/DIR pulses the chip emitted add up to the positions it reports
+        assert _counts(log) == list(s.positions)
+    time.sleep(0.1)
+    assert _counts(log) == [0, 0, 0]  # close() parked it
+
+
+def test_soft_limit_estop_and_garbage(firmware):
+    url, log, _ = firmware
+    with Device(url, reset_wait=0) as dev:
+        dev._send(P.MsgType.SETPOINT, P.SETPOINT.pack(999, 0, 0))  # bypassing the host's clamp
+        s = dev.request_status()
+        assert s.rejected == 1 and s.has(P.Flags.LIMIT_HIT) and s.positions == (0, 0, 0)
+        dev._port.write(b"\xa5\x5a\x06\x02\x07garbage-bytes\x00\xff" * 3)  # garbled frames
+        s = dev.request_status()
+        assert s.crc_errors + s.framing_errors > 0
+        for _ in range(40):
+            dev.send_setpoint([0.6, 0.6, 0.6])
+            time.sleep(0.01)
+        dev.estop()
+        frozen = dev.request_status().positions
+        time.sleep(0.3)
+        s = dev.request_status()
+        assert s.positions == frozen and any(frozen) and s.has(P.Flags.ESTOP) and not s.has(P.Flags.ENABLED)
+        assert _counts(log) == list(frozen)
+        dev.reset_estop()
+        assert dev.park(timeout=10)
+
+
+def test_firmware_watchdog_eases_home(firmware):
+    url, log, _ = firmware
+    dev = Device(url, reset_wait=0, config=P.Config(watchdog_ms=300))
+    dev.open()
+    for _ in range(30):
+        dev.send_setpoint([-0.3, 0.3, 0.2])
+        time.sleep(0.01)
+    assert any(dev.request_status().positions)
+    end = time.monotonic() + 5
+    while time.monotonic() < end and dev.request_status().positions != (0, 0, 0):
+        time.sleep(0.05)
+    s = dev.request_status()
+    assert s.positions == (0, 0, 0) and s.has(P.Flags.WATCHDOG)
+    time.sleep(0.1)
+    assert _counts(log) == [0, 0, 0]  # the pulses took the shafts back to 0 too
+    dev.close(park=False)
