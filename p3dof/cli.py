@@ -222,8 +222,8 @@ def cmd_reference_poses(args) -> int:
     return 0
 
 
-def _print_summary(summary: dict) -> None:
-    print("p3dof run summary")
+def _print_summary(summary: dict, title: str = "p3dof run summary") -> None:
+    print(title)
     print(
         f"  source {summary['source']} -> solver {summary['solver']} -> {summary['sink']} at {summary['rate_hz']:g} Hz"
     )
@@ -233,7 +233,10 @@ def _print_summary(summary: dict) -> None:
     print(f"  telemetry: {tel['accepted']} accepted of {tel['received']} received; rejected: {rej}")
     for name, mm in summary.get("motors_deg", {}).items():
         print(f"  {name}: min {mm['min']:+7.2f} deg  max {mm['max']:+7.2f} deg")
-    print(f"  saturated samples (soft-limited into the workspace): {summary['samples_saturated']}")
+    print(
+        f"  saturated samples: {summary['samples_saturated']} "
+        "(soft-limited: beyond the knee of the way to the workspace edge, compressed, never outside)"
+    )
     print(f"  limit violations: {summary['limit_violations']}   rate violations: {summary['rate_violations']}")
     print(f"  watchdog trips: {summary['watchdog_trips']}   overruns: {summary['overruns']}")
     print(
@@ -274,7 +277,7 @@ def _run_pipeline(args, source_url: str, offline: bool) -> int:
         sink = DeviceSink(device)
     pipe = Pipeline(source, sink, solver=args.solver, profile=profile, rate=args.rate)
     if offline and source.replay and not device:
-        report = pipe.run_offline(duration=args.duration, progress=not args.json)
+        report = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
     else:
         report = pipe.run_realtime(duration=args.duration)
     summary = report.stats
@@ -288,7 +291,7 @@ def _run_pipeline(args, source_url: str, offline: bool) -> int:
     if args.json:
         print(json.dumps(summary, indent=2, default=float))
     else:
-        _print_summary(summary)
+        _print_summary(summary, "p3dof demo summary" if offline else "p3dof run summary")
     bad = summary["limit_violations"] + summary["rate_violations"]
     return 3 if bad else 0
 
