@@ -196,30 +196,26 @@ def cmd_fk(args) -> int:
     return 0
 
 
-def cmd_urdf(args) -> int:
-    from .description import generate_urdf
-
-    text = generate_urdf(geometry_from_args(args))
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
-        print(f"wrote {args.out} ({len(text)} bytes)", file=sys.stderr)
+def _emit(text: str, out: str | None) -> int:
+    """Write ``text`` to the file ``out`` (saying so on stderr) or to stdout."""
+    if out:
+        Path(out).write_text(text)
+        print(f"wrote {out} ({len(text)} bytes)", file=sys.stderr)
     else:
         sys.stdout.write(text)
     return 0
+
+
+def cmd_urdf(args) -> int:
+    from .description import generate_urdf
+
+    return _emit(generate_urdf(geometry_from_args(args)), args.out)
 
 
 def cmd_reference_poses(args) -> int:
     from . import reference
 
-    text = reference.dump(reference.generate())
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text)
-        print(f"wrote {args.out}", file=sys.stderr)
-    else:
-        sys.stdout.write(text)
-    return 0
+    return _emit(reference.dump(reference.generate()), args.out)
 
 
 def _print_summary(summary: dict, title: str = "p3dof run summary") -> None:

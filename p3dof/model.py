@@ -219,9 +219,39 @@ def _homotopy(assemble_from, motor_angles: np.ndarray, q0, home: np.ndarray, max
     return q
 
 
+class _JointLayout:
+    """Joint bookkeeping shared by the engines (subclasses define ``q_index`` and ``geometry``)."""
+
+    geometry: PlatformGeometry
+
+    def _index_joints(self, names: list[str], nq: int) -> None:
+        self.joint_names = list(names)
+        for j in MOTOR_JOINTS + PASSIVE_JOINTS:
+            if j not in self.joint_names:
+                raise DescriptionError(f"joint {j!r} missing; joints: {', '.join(self.joint_names)}", j)
+        self.nq = nq
+        self.motor_idx = np.array([self.q_index(j) for j in MOTOR_JOINTS])
+        self.knee_idx = np.array([self.q_index(j) for j in KNEE_JOINTS])
+        self.ball_idx = np.array([self.q_index(j) for j in BALL_JOINTS])
+        self.passive_idx = np.r_[self.knee_idx, self.ball_idx]
+        self.home_height = self.geometry.home_height
+
+    def configuration(self, motor_angles, knee_angles, ball_angles=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Joint vector q from motor, knee and ball (z, y, x) angles [rad]."""
+        q = np.zeros(self.nq)
+        q[self.motor_idx] = motor_angles
+        q[self.knee_idx] = knee_angles
+        q[self.ball_idx] = ball_angles
+        return q
+
+    def home_configuration(self) -> np.ndarray:
+        """q at home: motors 0, knees at the home knee angle, ball 0."""
+        return self.configuration(np.zeros(3), np.full(3, self.geometry.home_knee_angle))
+
+
 # ============================================================================ Pinocchio
 @dataclass
-class PinocchioModel:
+class PinocchioModel(_JointLayout):
     """Pinocchio model of the platform with its loop closures.
 
     Args:
@@ -268,16 +298,8 @@ class PinocchioModel:
             self._cds.append(cm.createData())
             self.constraint_models.append(cm)
             self.constraint_datas.append(cm.createData())
-        self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
-        for j in MOTOR_JOINTS + PASSIVE_JOINTS:
-            if not self.model.existJointName(j):
-                raise DescriptionError(f"joint {j!r} missing; joints: {', '.join(self.joint_names)}", j)
-        self.motor_idx = np.array([self.q_index(j) for j in MOTOR_JOINTS])
-        self.knee_idx = np.array([self.q_index(j) for j in KNEE_JOINTS])
-        self.ball_idx = np.array([self.q_index(j) for j in BALL_JOINTS])
-        self.passive_idx = np.r_[self.knee_idx, self.ball_idx]
+        self._index_joints([self.model.names[i] for i in range(1, self.model.njoints)], self.model.nq)
         self.plate_frame = self.frame_id("plate")
-        self.home_height = self.geometry.home_height
 
     # ------------------------------------------------------------------------ helpers
     def frame_id(self, name: str) -> int:
@@ -290,14 +312,6 @@ class PinocchioModel:
     def q_index(self, joint: str) -> int:
         """Index in q (and v: all joints are 1-DoF revolute) of a joint."""
         return self.model.joints[self.model.getJointId(joint)].idx_q
-
-    def configuration(self, motor_angles, knee_angles, ball_angles=(0.0, 0.0, 0.0)) -> np.ndarray:
-        """Joint vector q from motor, knee and ball (z, y, x) angles [rad]."""
-        q = np.zeros(self.model.nq)
-        q[self.motor_idx] = motor_angles
-        q[self.knee_idx] = knee_angles
-        q[self.ball_idx] = ball_angles
-        return q
 
     def _update(self, q: np.ndarray, jacobians: bool = True) -> None:
         pin = self._pin
@@ -376,10 +390,6 @@ class PinocchioModel:
             ]
         )
 
-    def home_configuration(self) -> np.ndarray:
-        """q at home: motors 0, knees at the home knee angle, ball 0."""
-        return self.configuration(np.zeros(3), np.full(3, self.geometry.home_knee_angle))
-
     def assemble(self, motor_angles, q0=None, *, tol: float = 1e-12, max_iterations: int = 50) -> np.ndarray:
         """All joint coordinates that close the loops for given motor angles.
 
@@ -407,7 +417,7 @@ class PinocchioModel:
 
 
 # ============================================================================== MuJoCo
-class MujocoModel:
+class MujocoModel(_JointLayout):
     """MuJoCo model of the platform: the URDF through ``MjSpec``, sites at the closure points and
     site-to-site connect equalities.
 
@@ -449,31 +459,13 @@ class MujocoModel:
         self.spec = spec
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
-        self.joint_names = [self.model.joint(i).name for i in range(self.model.njnt)]
-        for j in MOTOR_JOINTS + PASSIVE_JOINTS:
-            if j not in self.joint_names:
-                raise DescriptionError(f"joint {j!r} missing; joints: {', '.join(self.joint_names)}", j)
-        self.motor_idx = np.array([self.q_index(j) for j in MOTOR_JOINTS])
-        self.knee_idx = np.array([self.q_index(j) for j in KNEE_JOINTS])
-        self.ball_idx = np.array([self.q_index(j) for j in BALL_JOINTS])
-        self.passive_idx = np.r_[self.knee_idx, self.ball_idx]
+        self._index_joints([self.model.joint(i).name for i in range(self.model.njnt)], self.model.nq)
         self._site_pairs = [
             (self.model.site(f"{lp.name}_a").id, self.model.site(f"{lp.name}_b").id) for lp in self.loops
         ]
-        self.home_height = geometry.home_height
 
     def q_index(self, joint: str) -> int:
         return int(self.model.jnt_qposadr[self.model.joint(joint).id])
-
-    def configuration(self, motor_angles, knee_angles, ball_angles=(0.0, 0.0, 0.0)) -> np.ndarray:
-        q = np.zeros(self.model.nq)
-        q[self.motor_idx] = motor_angles
-        q[self.knee_idx] = knee_angles
-        q[self.ball_idx] = ball_angles
-        return q
-
-    def home_configuration(self) -> np.ndarray:
-        return self.configuration(np.zeros(3), np.full(3, self.geometry.home_knee_angle))
 
     def _kinematics(self, q) -> None:
         self.data.qpos[:] = q
