@@ -18,15 +18,15 @@ demo: $(STAMP)
 
 ## test: set up, lint, and run the test suite (slow suites excluded)
 test: $(STAMP)
-	$(VENV)/bin/ruff check p3dof solvers tests benchmarks
+	$(VENV)/bin/ruff check p3dof solvers tests benchmarks examples
 	$(PY) -m pytest -m "not slow" -q
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check p3dof solvers tests benchmarks
-	$(VENV)/bin/ruff format --check p3dof solvers tests
+	$(VENV)/bin/ruff check p3dof solvers tests benchmarks examples
+	$(VENV)/bin/ruff format --check p3dof solvers tests benchmarks examples
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_kinematics.py
