@@ -271,7 +271,7 @@ def _run_pipeline(args, source_url: str, offline: bool) -> int:
         from .driver import DeviceSink
 
         sink = DeviceSink(device)
-    pipe = Pipeline(source, sink, solver=args.solver, profile=profile, rate=args.rate)
+    pipe = Pipeline(source, sink, solver=args.solver, profile=profile, rate=args.rate, watchdog_timeout=args.watchdog)
     if offline and source.replay and not device:
         report = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
     else:
@@ -497,6 +497,13 @@ def _add_run_args(p, with_source: bool) -> None:
     p.add_argument("--solver", default="closed-form", metavar="NAME", help="IK backend (default closed-form)")
     p.add_argument("--profile", metavar="FILE", help="cueing profile TOML (default: bundled)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control rate [Hz] (default 100)")
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="no valid telemetry for S seconds (or the game paused) -> ease home (default 0.5)",
+    )
     p.add_argument("--out", metavar="DIR", help="write motors.csv and the figures here")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
