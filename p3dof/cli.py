@@ -450,11 +450,12 @@ def cmd_device(args) -> int:
             while _time.monotonic() < end:
                 sent = dev.send_setpoint(goal)
                 _time.sleep(0.01)
-                pos = dev.positions
+                st = dev.status
+                # done when the last setpoint is the goal and the shaft is exactly on it
                 if (
-                    np.allclose(sent, goal, atol=dev.step_angle)
-                    and pos is not None
-                    and np.allclose(pos, sent, atol=dev.step_angle)
+                    np.allclose(sent, goal, atol=dev.step_angle / 2)
+                    and st is not None
+                    and np.allclose(np.array(st.positions) * dev.step_angle, sent, atol=1e-9)
                 ):
                     break
             print(
