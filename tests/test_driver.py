@@ -190,7 +190,8 @@ def test_cli_emulator_device_commands_and_run(tmp_path):
         )
         assert r.returncode == 0, r.stderr
         reached = float(r.stdout.split("motor 2 at ")[1].split()[0])
-        assert abs(reached - 10.0) <= 0.225 + 1e-9, r.stdout  # one 1/8 microstep of a 1.8 deg motor
+        step = 0.225  # one 1/8 microstep of a 1.8 deg motor
+        assert reached == pytest.approx(round(10.0 / step) * step, abs=1e-3), r.stdout  # exactly on the step
         for action in ("home", "park"):
             r = subprocess.run(
                 [sys.executable, "-m", "p3dof", "device", action, url], capture_output=True, text=True, timeout=30
