@@ -343,10 +343,11 @@ def cmd_fake_ac(args) -> int:
 
 
 def cmd_workspace(args) -> int:
-    from .workspace import extents, plot_workspace
+    from .workspace import extents, motor_rates_at, plot_workspace
 
     platform = Platform(geometry_from_args(args))
     ext = extents(platform).as_human()
+    ext["motor_speed_at_home_deg_s"] = motor_rates_at(platform)
     if args.out:
         ext["figure"] = str(plot_workspace(Path(args.out) / "workspace.png", platform))
     if args.json:
@@ -357,6 +358,11 @@ def cmd_workspace(args) -> int:
         print(f"  roll   +/-{ext['roll_deg']:.2f} deg")
         print(
             f"  pitch  {ext['pitch_nose_up_deg']:+.2f} deg (nose up) .. {ext['pitch_nose_down_deg']:+.2f} deg (nose down)"
+        )
+        r = ext["motor_speed_at_home_deg_s"]
+        print(
+            f"motor speed needed at home: {r['heave_100mm_s']:.1f} deg/s for 100 mm/s heave, "
+            f"{r['roll_10deg_s']:.1f} deg/s for 10 deg/s roll, {r['pitch_10deg_s']:.1f} deg/s for 10 deg/s pitch"
         )
         if args.out:
             print(f"  wrote {ext['figure']}")

@@ -476,6 +476,27 @@ class Platform:
                 hi = mid
         return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, target, saturated=True)
 
+    def motor_jacobian(self, target: Target, eps: float = 1e-6) -> np.ndarray:
+        """d(motor angles)/d(heave, roll, pitch) at ``target``, (3, 3) [rad/m, rad/rad, rad/rad].
+
+        Central differences of the closed form (home branch); column j is the motor-velocity
+        direction a unit rate of task coordinate j needs, so ``J @ [h', r', p']`` gives motor speeds.
+
+        Raises:
+            UnreachableError: The target (or a point within ``eps`` of it) is out of reach.
+        """
+        if not isinstance(target, Target):
+            target = Target(*target)
+        a = target.as_array()
+        J = np.empty((3, 3))
+        for j in range(3):
+            d = np.zeros(3)
+            d[j] = eps
+            plus = self._inverse_exact(Target(*(a + d)), None, None, target).motor_angles
+            minus = self._inverse_exact(Target(*(a - d)), None, None, target).motor_angles
+            J[:, j] = (plus - minus) / (2 * eps)
+        return J
+
     def reachable(self, heave, roll, pitch) -> np.ndarray:
         """Vectorised reachability only (home branch, motor limits), (N,) bool.
 

@@ -13,7 +13,15 @@ import numpy as np
 
 from .kinematics import Platform, Target
 
-__all__ = ["Extents", "extents", "heave_range_vs_tilt", "plot_workspace", "tilt_grid"]
+__all__ = [
+    "Extents",
+    "extents",
+    "heave_range_vs_tilt",
+    "jacobian_grid",
+    "motor_rates_at",
+    "plot_workspace",
+    "tilt_grid",
+]
 
 
 @dataclass(frozen=True)
@@ -82,6 +90,44 @@ def heave_range_vs_tilt(platform: Platform | None = None, tilt: np.ndarray | Non
         if ok.any():
             lo[i], hi[i] = h[ok].min(), h[ok].max()
     return tilt, lo, hi
+
+
+def jacobian_grid(
+    platform: Platform | None = None,
+    heave: float = 0.0,
+    max_angle: float = math.radians(25),
+    n: int = 61,
+    eps: float = 1e-6,
+):
+    """Motor Jacobians d(motor)/d(heave, roll, pitch) over a (roll, pitch) grid, vectorised.
+
+    Returns:
+        roll, pitch [rad] (n,), J (n, n, 3, 3) (NaN where unreachable), condition number (n, n).
+    """
+    p = platform or Platform()
+    a = np.linspace(-max_angle, max_angle, n)
+    R, Pt = np.meshgrid(a, a)
+    base = np.stack([np.full(R.size, heave), R.ravel(), Pt.ravel()], 1)
+    J = np.empty((R.size, 3, 3))
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = eps
+        plus = p.inverse_batch(*(base + d).T).motor_angles
+        minus = p.inverse_batch(*(base - d).T).motor_angles
+        J[:, :, j] = (plus - minus) / (2 * eps)
+    ok = np.isfinite(J).all(axis=(1, 2))
+    cond = np.full(R.size, np.nan)
+    cond[ok] = np.linalg.cond(J[ok])
+    return a, a, J.reshape(n, n, 3, 3), cond.reshape(n, n)
+
+
+def motor_rates_at(platform: Platform | None = None, target: Target | None = None) -> dict:
+    """Motor speeds [deg/s] needed for 100 mm/s heave, 10 deg/s roll and 10 deg/s pitch at a pose
+    (home by default): the largest of the three motors for each."""
+    p = platform or Platform()
+    J = p.motor_jacobian(target or Target())
+    rates = {"heave_100mm_s": 0.1, "roll_10deg_s": math.radians(10), "pitch_10deg_s": math.radians(10)}
+    return {k: float(np.degrees(np.max(np.abs(J[:, j] * v)))) for j, (k, v) in enumerate(rates.items())}
 
 
 def plot_workspace(path: str | Path, platform: Platform | None = None, heaves=(-0.04, -0.02, 0.0, 0.02, 0.04)) -> Path:

@@ -64,3 +64,16 @@ class PinocchioTask:
         e = task_error(R, M.translation[2], self.home_height, target)
         Jt = task_jacobian(R, J6[:3], J6[3:])
         return e, Jt, r, Jc
+
+
+def reduced_task_jacobian(pm, q: np.ndarray, motor_idx, passive_idx) -> np.ndarray:
+    """d(heave, roll, pitch)/d(motor angles), (3, 3), analytically from Pinocchio.
+
+    The loop closures tie the passive joints to the motors: ``J_c,p v_p + J_c,m v_m = 0``, so
+    ``v_p = -J_c,p^+ J_c,m v_m`` and the task Jacobian reduced to the motors is
+    ``J_t,m - J_t,p J_c,p^+ J_c,m``.
+    """
+    _, Jt, _, Jc = PinocchioTask(pm).evaluate(q, Target())
+    Jcp = Jc[:, passive_idx]
+    dvp = -np.linalg.lstsq(Jcp, Jc[:, motor_idx], rcond=None)[0]
+    return Jt[:, motor_idx] + Jt[:, passive_idx] @ dvp

@@ -276,3 +276,23 @@ def test_result_motor_indices():
     r = solver("closed-form").solve(p3dof.Target(0.01))
     np.testing.assert_array_equal(r.q[MOTOR_Q], r.motor_angles)
     assert r.joint_names[MOTOR_Q[1]] == "motor2"
+
+
+@given(target=targets())
+@settings(max_examples=30)
+def test_reduced_jacobian_inverts_the_closed_form_motor_jacobian(target):
+    """Two independent Jacobians: Pinocchio's analytic one reduced over the closures, and central
+    differences of the paper's closed form."""
+    from solvers.base import PASSIVE_Q
+    from solvers.task import reduced_task_jacobian
+
+    try:
+        sol = PLATFORM.inverse(target)
+        Jm = PLATFORM.motor_jacobian(target)
+    except p3dof.UnreachableError:
+        assume(False)
+        return
+    s = solver("newton")
+    q = s._referee.assemble(sol.motor_angles)
+    Jr = reduced_task_jacobian(s._referee, q, MOTOR_Q, PASSIVE_Q)
+    np.testing.assert_allclose(Jr @ Jm, np.eye(3), atol=1e-6)

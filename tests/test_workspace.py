@@ -2,6 +2,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 import p3dof
 from p3dof import workspace
@@ -40,3 +41,21 @@ def test_cli_workspace(tmp_path, capsys):
     assert main(["workspace", "--out", str(tmp_path), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["heave_up_mm"] > 50 and (tmp_path / "workspace.png").stat().st_size > 10000
+
+
+def test_jacobian_grid_matches_scalar_and_flags_the_edge():
+    p = p3dof.Platform()
+    roll, pitch, J, cond = workspace.jacobian_grid(p, 0.0, n=11)
+    i, j = 5, 7
+    np.testing.assert_allclose(J[i, j], p.motor_jacobian(p3dof.Target(0.0, roll[j], pitch[i])), atol=1e-6)
+    assert np.isnan(cond[0, 0]) and np.isfinite(cond[5, 5]) and cond[5, 5] >= 1.0
+
+
+def test_motor_rates_at_home():
+    r = workspace.motor_rates_at()
+    # heave moves all three motors alike; roll leaves motor 1 (front) still at home
+    p = p3dof.Platform()
+    J = p.motor_jacobian(p3dof.Target())
+    np.testing.assert_allclose(J[:, 0], J[0, 0], rtol=1e-6)
+    assert abs(J[0, 1]) < 1e-6 and J[1, 1] > 0 > J[2, 1]
+    assert r["heave_100mm_s"] == pytest.approx(math.degrees(0.1 * J[0, 0]), rel=1e-9)
