@@ -96,9 +96,6 @@ class RunReport:
     active: np.ndarray  # (N,) bool: telemetry driving the platform (False: watchdog / parking)
     stats: dict = field(default_factory=dict)
 
-    def summary(self) -> dict:
-        return self.stats
-
 
 class Pipeline:
     """Telemetry to motors.

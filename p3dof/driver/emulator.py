@@ -27,6 +27,7 @@ from ..motor import StepperBank, StepperSettings
 from . import protocol as P
 
 FIRMWARE_VERSION = (0, 1, 0)
+CAPABILITIES = int(P.Capability.STATUS_STREAM | P.Capability.SOFT_LIMITS | P.Capability.WATCHDOG | P.Capability.HOMING)
 
 
 @dataclass
@@ -165,7 +166,7 @@ class EmulatedDevice:
             if f.type == T.HELLO:
                 return self._frame(
                     T.HELLO_REPLY,
-                    P.HELLO_REPLY.pack(self.protocol_version, *FIRMWARE_VERSION, 0x0F, 3),
+                    P.HELLO_REPLY.pack(self.protocol_version, *FIRMWARE_VERSION, CAPABILITIES, 3),
                 )
             if f.type == T.STATUS_REQUEST:
                 return self._frame(T.STATUS, self.status().payload())

@@ -6,8 +6,6 @@ import enum
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from ..exceptions import P3dofError
 
 __all__ = ["CSV_COLUMNS", "GameState", "TelemetryError", "TelemetrySample", "validate"]
@@ -85,9 +83,3 @@ def validate(s: TelemetrySample, last_t: float | None = None) -> None:
         raise TelemetryError("time_backwards", f"t={s.t:.6f} s after t={last_t:.6f} s")
     if s.state not in GameState.__members__.values():
         raise TelemetryError("bad_state", repr(s.state))
-
-
-def as_arrays(samples: list[TelemetrySample]) -> dict[str, np.ndarray]:
-    """Columns of a list of samples, keyed as :data:`CSV_COLUMNS`."""
-    a = np.array([s.as_row() for s in samples], float).reshape(-1, len(CSV_COLUMNS))
-    return {c: a[:, i] for i, c in enumerate(CSV_COLUMNS)}
