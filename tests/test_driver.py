@@ -48,7 +48,8 @@ def test_stream_setpoints_positions_follow(mode, tmp_path):
             sent = _stream(dev)
             last = sent[-1]
             assert _wait(lambda: dev.request_status() and np.allclose(dev.positions, last, atol=1e-9))
-            s = dev.status
+            assert dev.flush()
+            s = dev.request_status()
             assert s.has(P.Flags.ENABLED) and s.has(P.Flags.CONFIGURED)
             assert s.accepted == dev.stats.setpoints_sent and s.rejected == 0 and s.lost == 0
         # closing parked the platform and disabled it
@@ -127,10 +128,10 @@ def test_fault_injection_every_lost_frame_is_counted(faults):
         time.sleep(0.2)
         emu.faults.drop = emu.faults.corrupt = 0.0  # let the books settle on a clean link
         dev.request_status()
-        time.sleep(0.1)
+        dev._shutdown()  # no more frames from the host (its writer also sends status requests)
+        time.sleep(0.2)  # let the emulator handle what is in flight
         d = emu.device
         sent = dev.stats.frames_sent
-        dev._shutdown()
     # every frame the host put on the wire was either handled by the device or counted as lost
     # (the device sees the gap in the sequence numbers); CRC/framing errors show why
     assert d.frames_ok + d.lost == sent

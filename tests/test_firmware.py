@@ -89,6 +89,7 @@ def test_handshake_stream_and_step_pulses(firmware):
         for i in range(190):  # the last 40 hold the final target (the device watchdog wants a stream)
             dev.send_setpoint(np.radians([20 * math.sin(min(i, 150) / 30), 12, -8]) * min(1.0, i / 40))
             time.sleep(0.01)
+        assert dev.flush()
         s = dev.request_status()
         assert s.accepted == dev.stats.setpoints_sent and s.rejected == 0 and s.lost == 0 and s.crc_errors == 0
         assert s.positions == s.targets and s.has(P.Flags.ENABLED) and s.has(P.Flags.CONFIGURED)

@@ -128,6 +128,7 @@ class Device:
         self._seq = 0
         self._wlock = threading.Lock()
         self._slot = None  # newest pending setpoint (steps)
+        self._sending = False  # the writer holds a setpoint it has not written yet
         self._slot_cv = threading.Condition()
         self._last_sp: np.ndarray | None = None  # last setpoint [rad] that passed the safety layer
         self._last_sp_t = 0.0
@@ -337,6 +338,7 @@ class Device:
                 if self._slot is None:
                     self._slot_cv.wait(wait)
                 steps, self._slot = self._slot, None
+                self._sending = steps is not None
             try:
                 if steps is not None:
                     if self._connected.is_set() and not self.estopped:
@@ -344,11 +346,24 @@ class Device:
                         self.stats.setpoints_sent += 1
                     else:
                         self.stats.dropped_offline += 1  # link down or e-stop: counted, not sent
+                    self._sending = False
                 if time.monotonic() >= next_status and self._port is not None:
                     self._send(P.MsgType.STATUS_REQUEST)
                     next_status = time.monotonic() + self.status_interval
             except DeviceError:
+                self._sending = False
                 time.sleep(0.01)
+
+    def flush(self, timeout: float = 1.0) -> bool:
+        """Wait until the queued setpoint (if any) has been written; a status requested after this
+        reflects every setpoint sent so far (the link keeps order)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self._slot_cv:
+                if self._slot is None and not self._sending:
+                    return True
+            time.sleep(0.001)
+        return False
 
     # -------------------------------------------------------------------- motion
     def safe(self, angles) -> np.ndarray:
