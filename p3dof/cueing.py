@@ -224,6 +224,7 @@ class WorkspaceLimiter:
         self.knee = knee
         self.L = 1.0 - margin
         self._grid = np.linspace(0.0, 2.0, 33)[1:]
+        self._ray = np.linspace(0.0, 1.0, 9)[1:]
         self._last: tuple[np.ndarray, float] | None = None  # (direction, edge) of the last search
 
     def _reachable(self, pts: np.ndarray) -> np.ndarray:
@@ -277,21 +278,25 @@ class WorkspaceLimiter:
 
     def __call__(self, target: Target) -> tuple[Target, bool]:
         """(limited target, whether it was compressed)."""
-        if target.heave == 0.0 and target.roll == 0.0 and target.pitch == 0.0:
+        a = target.as_array()
+        if not a.any():
             return target, False
-        try:
-            self.platform.inverse(target.scaled(1.0 / self.knee))
-            return target, False  # within the knee: untouched
-        except UnreachableError:
-            pass
+        # untouched if the whole way from home to target / knee is reachable (checked at 8 points:
+        # at extreme tilts the reachable set has islands, so the end point alone proves nothing)
+        if self._reachable(np.vstack([a, self._ray[:, None] * a[None, :] / self.knee])).all():
+            return target, False
         u = self.edge_fraction(target)
-        if u <= self.knee:
-            return target, False
+        if u <= self.knee:  # grid says inside: verify exactly, never return an unreachable target
+            try:
+                self.platform.inverse(target)
+                return target, False
+            except UnreachableError:
+                return self.platform.inverse(target, saturate=True).target, True
         k, L = self.knee, self.L
         limited = target.scaled((k + (L - k) * math.tanh((u - k) / (L - k))) / u) if math.isfinite(u) else Target()
         try:
             self.platform.inverse(limited)
-        except Exception:  # pathological edge (non-star-shaped): fall back to the exact saturation
+        except UnreachableError:  # a hole between grid points: fall back to the exact saturation
             limited = self.platform.inverse(limited, saturate=True).target
         return limited, True
 

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 
 import p3dof
 from p3dof.cueing import G, MotionCueing, TransferFunction, WorkspaceLimiter, load_profile
@@ -115,6 +115,7 @@ LIMITER = WorkspaceLimiter(PLATFORM, 0.7, 0.02)
 
 @given(targets(max_heave=0.3, max_angle_deg=60))
 @settings(max_examples=300)
+@example(p3dof.Target(heave=-0.06640625, roll=0.9375, pitch=-0.5))  # an island of reach at big tilts
 def test_soft_limit_never_leaves_the_workspace(target):
     out, limited = LIMITER(target)
     PLATFORM.inverse(out)  # raises if outside
