@@ -288,46 +288,48 @@ class Platform:
         with np.errstate(invalid="ignore"):
             return self._solve_unchecked(heave, roll, pitch)
 
-    def _solve_unchecked(self, heave, roll, pitch):
-        g = self.geometry
-        heave = np.atleast_1d(np.asarray(heave, dtype=float))
-        roll = np.atleast_1d(np.asarray(roll, dtype=float))
-        pitch = np.atleast_1d(np.asarray(pitch, dtype=float))
-        heave, roll, pitch = np.broadcast_arrays(heave, roll, pitch)
+    def _plate_batch(self, heave, roll, pitch):
+        """Step 1 of the closed form, vectorised: parasitic x, y, yaw and the C_n, (N,) and (N, 3)."""
+        heave, roll, pitch = np.broadcast_arrays(
+            *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (heave, roll, pitch))
+        )
         cr, sr = np.cos(roll)[:, None], np.sin(roll)[:, None]
         cp, sp = np.cos(pitch)[:, None], np.sin(pitch)[:, None]
-        cx, cy = self._c[:, 0][None, :], self._c[:, 1][None, :]
+        cx, cy = self._c[:, 0], self._c[:, 1]
+        ux, uy = self._u[:, 0], self._u[:, 1]
         # q_n = Ry(pitch) Rx(roll) c_n, each (N, 3 legs)
         qx = cx * cp + cy * sr * sp
         qy = cy * cr
         qz = -cx * sp + cy * sr * cp
-        ux, uy = self._u[:, 0][None, :], self._u[:, 1][None, :]
         alpha = ux * qx + uy * qy  # radial part
         beta = -uy * qx + ux * qy  # tangential part
         yaw = np.arctan2(-beta.sum(axis=1), alpha.sum(axis=1))
         cyw, syw = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         Qx = cyw * qx - syw * qy
         Qy = syw * qx + cyw * qy
-        vx, vy = -uy, ux
-        t = vx * Qx + vy * Qy  # v_n . Q_n
-        x = -(2.0 / 3.0) * (vx * t).sum(axis=1)
-        y = -(2.0 / 3.0) * (vy * t).sum(axis=1)
+        t = -uy * Qx + ux * Qy  # v_n . Q_n with v_n = (-uy, ux)
+        x = -(2.0 / 3.0) * (-uy * t).sum(axis=1)
+        y = -(2.0 / 3.0) * (ux * t).sum(axis=1)
         z = heave + self.home_height
-        Cx = x[:, None] + Qx
-        Cy = y[:, None] + Qy
-        Cz = z[:, None] + qz
-        rho = ux * Cx + uy * Cy
-        din = g.R - rho  # inward distance from A_n to C_n's radial coordinate
-        dz = Cz
-        D = np.hypot(din, dz)
-        K = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1)
-        ratio = K / D
-        gamma = np.arctan2(dz, din)
+        return x, y, z, yaw, x[:, None] + Qx, y[:, None] + Qy, z[:, None] + qz
+
+    def _legs_batch(self, Cx, Cy, Cz, branches: int = 2):
+        """Step 2, vectorised: reach ratio (N, 3) and motor angles (branches, N, 3), unwrapped;
+        branch 0 is the home branch."""
+        g = self.geometry
+        din = g.R - (self._u[:, 0] * Cx + self._u[:, 1] * Cy)  # inward distance from A_n
+        D = np.hypot(din, Cz)
+        ratio = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1 * D)
+        gamma = np.arctan2(Cz, din)
         acos = np.arccos(np.clip(ratio, -1.0, 1.0))
-        t1 = np.stack([gamma - acos, gamma + acos])  # (2 branches, N, 3)
-        elev = np.arctan2(dz[None] - g.l1 * np.sin(t1), din[None] - g.l1 * np.cos(t1))
-        t2 = _wrap(elev - t1)
-        t1 = _wrap(t1)
+        t1 = np.stack([gamma - acos, gamma + acos][:branches])
+        return ratio, t1, din
+
+    def _solve_unchecked(self, heave, roll, pitch):
+        g = self.geometry
+        x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
+        ratio, t1, din = self._legs_batch(Cx, Cy, Cz)
+        elev = np.arctan2(Cz[None] - g.l1 * np.sin(t1), din[None] - g.l1 * np.cos(t1))
         return {
             "x": x,
             "y": y,
@@ -335,8 +337,8 @@ class Platform:
             "yaw": yaw,
             "C": np.stack([Cx, Cy, Cz], axis=-1),  # (N, 3, 3)
             "ratio": ratio,
-            "t1": t1,
-            "t2": t2,
+            "t1": _wrap(t1),
+            "t2": _wrap(elev - t1),
         }
 
     # --------------------------------------------------------------------------- inverse
@@ -503,30 +505,9 @@ class Platform:
         A lean form of :meth:`inverse_batch` for searches (the soft workspace limit): the same
         closed form, without knee angles, poses or reasons.
         """
-        g = self.geometry
         with np.errstate(invalid="ignore"):
-            roll = np.asarray(roll, float)[:, None]
-            pitch = np.asarray(pitch, float)[:, None]
-            cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-            cx, cy = self._c[:, 0], self._c[:, 1]
-            ux, uy = self._u[:, 0], self._u[:, 1]
-            qx = cx * cp + cy * sr * sp
-            qy = cy * cr
-            qz = -cx * sp + cy * sr * cp
-            yaw = np.arctan2((uy * qx - ux * qy).sum(axis=1), (ux * qx + uy * qy).sum(axis=1))[:, None]
-            cyw, syw = np.cos(yaw), np.sin(yaw)
-            Qx = cyw * qx - syw * qy
-            Qy = syw * qx + cyw * qy
-            t = -uy * Qx + ux * Qy
-            x = -(2.0 / 3.0) * (-uy * t).sum(axis=1, keepdims=True)
-            y = -(2.0 / 3.0) * (ux * t).sum(axis=1, keepdims=True)
-            din = g.R - (ux * (x + Qx) + uy * (y + Qy))
-            dz = np.asarray(heave, float)[:, None] + self.home_height + qz
-            D2 = din * din + dz * dz
-            D = np.sqrt(D2)
-            ratio = (D2 + g.l1**2 - g.l2**2) / (2.0 * g.l1 * D)
-            t1 = np.arctan2(dz, din) - np.arccos(np.clip(ratio, -1.0, 1.0))
-            ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1)) <= g.motor_limit + LIMIT_TOLERANCE)
+            ratio, t1, _ = self._legs_batch(*self._plate_batch(heave, roll, pitch)[4:], branches=1)
+            ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1[0])) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
         return ok.all(axis=1)
 
     # --------------------------------------------------------------------- batch inverse
