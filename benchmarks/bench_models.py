@@ -5,21 +5,10 @@ Prints figures; asserts nothing. Run: ``python benchmarks/bench_models.py``.
 
 from __future__ import annotations
 
-import time
-
-import numpy as np
+from _timing import median_time
 
 import p3dof
 from p3dof.model import MujocoModel, PinocchioModel
-
-
-def _median(fn, n):
-    ts = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def main() -> None:
@@ -44,12 +33,20 @@ def main() -> None:
         mujoco.mj_kinematics(mm.model, mm.data)
 
     rows = [
-        ("Pinocchio FK + joint Jacobians + 2 closure Jacobians (raw)", _median(raw, 20000), "us"),
-        ("PinocchioModel.closure_and_jacobian (numpy copies)", _median(lambda: pm.closure_and_jacobian(q), 5000), "us"),
-        ("MuJoCo mj_kinematics", _median(mjk, 20000), "us"),
-        ("PinocchioModel.assemble (from home, homotopy)", _median(lambda: pm.assemble(sol.motor_angles), 200), "ms"),
-        ("PinocchioModel.assemble (warm start)", _median(lambda: pm.assemble(sol.motor_angles, q), 2000), "us"),
-        ("MujocoModel.assemble (from home, homotopy)", _median(lambda: mm.assemble(sol.motor_angles), 50), "ms"),
+        ("Pinocchio FK + joint Jacobians + 2 closure Jacobians (raw)", median_time(raw, 20000), "us"),
+        (
+            "PinocchioModel.closure_and_jacobian (numpy copies)",
+            median_time(lambda: pm.closure_and_jacobian(q), 5000),
+            "us",
+        ),
+        ("MuJoCo mj_kinematics", median_time(mjk, 20000), "us"),
+        (
+            "PinocchioModel.assemble (from home, homotopy)",
+            median_time(lambda: pm.assemble(sol.motor_angles), 200),
+            "ms",
+        ),
+        ("PinocchioModel.assemble (warm start)", median_time(lambda: pm.assemble(sol.motor_angles, q), 2000), "us"),
+        ("MujocoModel.assemble (from home, homotopy)", median_time(lambda: mm.assemble(sol.motor_angles), 50), "ms"),
     ]
     for label, t, unit in rows:
         print(f"{label:<62s} {t * (1e6 if unit == 'us' else 1e3):8.2f} {unit}  (median)")
