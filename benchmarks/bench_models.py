@@ -8,14 +8,15 @@ from __future__ import annotations
 from _timing import median_time
 
 import p3dof
-from p3dof.model import MujocoModel, PinocchioModel
+from p3dof.engines.mujoco import MujocoModel
+from p3dof.engines.pinocchio import PinocchioModel
 
 
 def main() -> None:
     import mujoco
     import pinocchio as pin
 
-    pm, mm = PinocchioModel(), MujocoModel()
+    pm, mm = PinocchioModel.from_geometry(p3dof.TABLE_I), MujocoModel.from_geometry(p3dof.TABLE_I)
     sol = p3dof.Platform().inverse(p3dof.Target(0.02, 0.08, -0.06))
     q = pm.assemble(sol.motor_angles)
     model, data = pm.model, pm.data

@@ -14,10 +14,11 @@ def main(duration: float = 3.0) -> None:
         print("emulator at", emu.url)
         pipe = Pipeline(open_source("sample"), DeviceSink(emu.url), rate=100)
         report = pipe.run_realtime(duration=duration)
-        dev = pipe.sink.stats()
+        s = report.summary
+        dev = s.device
         print(
-            f"{report.stats['samples']} ticks, {dev['setpoints_sent']} setpoints sent, {dev['device_accepted']} accepted, "
-            f"{dev['device_lost']} lost; limit violations {report.stats['limit_violations']}"
+            f"{s.samples} ticks, {dev['setpoints_sent']} setpoints sent, {dev['device_accepted']} accepted, "
+            f"{dev['device_lost']} lost; limit violations {s.limit_violations}"
         )
 
 

@@ -17,16 +17,8 @@ from .exceptions import (
     UnreachableError,
 )
 from .geometry import TABLE_I, PlatformGeometry
-from .kinematics import (
-    BatchIKSolution,
-    FKSolution,
-    IKSolution,
-    Platform,
-    Pose,
-    Target,
-    euler_zyx,
-    rotation_zyx,
-)
+from .kinematics import Platform
+from .values import BatchIKSolution, FKSolution, IKSolution, Pose, Target, euler_zyx, rotation_zyx
 
 __version__ = "0.1.0"
 

@@ -28,37 +28,52 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-from .geometry import TABLE_I, PlatformGeometry
+import numpy as np
 
-__all__ = ["MOTOR_34HS59", "SEAT_HEIGHT", "LinkMaterials", "MotorSpec", "generate_urdf"]
+from .geometry import TABLE_I, PlatformGeometry
+from .limits import MOTOR_34HS59, MotorSpec
+
+__all__ = [
+    "BALL_JOINTS",
+    "BALL_Q",
+    "JOINT_NAMES",
+    "KNEE_JOINTS",
+    "KNEE_Q",
+    "MOTOR_JOINTS",
+    "MOTOR_Q",
+    "PASSIVE_JOINTS",
+    "PASSIVE_Q",
+    "SEAT_HEIGHT",
+    "LinkMaterials",
+    "generate_urdf",
+]
+
+# ------------------------------------------------------------------ the one joint table
+MOTOR_JOINTS = ("motor1", "motor2", "motor3")
+"""Actuated joints (theta_n1), motor n at azimuth (n - 1) * 120 deg."""
+KNEE_JOINTS = ("knee1", "knee2", "knee3")
+"""Passive knees (theta_n2)."""
+BALL_JOINTS = ("ball1_z", "ball1_y", "ball1_x")
+"""The ball joint at C_1 as three revolute joints (Z-Y-X)."""
+PASSIVE_JOINTS = KNEE_JOINTS + BALL_JOINTS
+JOINT_NAMES = ("motor1", "knee1", "ball1_z", "ball1_y", "ball1_x", "motor2", "knee2", "motor3", "knee3")
+"""Order of the joint vector q in both engines and the solvers (depth-first over the URDF tree)."""
+
+
+def _indices(names: tuple[str, ...]) -> np.ndarray:
+    a = np.array([JOINT_NAMES.index(j) for j in names], dtype=np.intp)
+    a.setflags(write=False)
+    return a
+
+
+MOTOR_Q = _indices(MOTOR_JOINTS)
+"""Indices of the motors in q (read-only index array)."""
+KNEE_Q = _indices(KNEE_JOINTS)
+BALL_Q = _indices(BALL_JOINTS)
+PASSIVE_Q = _indices(PASSIVE_JOINTS)
 
 SEAT_HEIGHT = 0.10
 """Height of the ``seat`` frame (seat pan) above the plate centre [m]."""
-
-
-@dataclass(frozen=True)
-class MotorSpec:
-    """Figures of the drive motor written into the URDF ``<limit>``.
-
-    Attributes:
-        name: Motor model.
-        max_velocity: Max shaft speed [rad/s]. Default pi rad/s (180 deg/s): an UNO driving three
-            step/dir channels manages about 4000 steps/s in total, i.e. ~1333 steps/s per motor,
-            which at 1/8 microstepping (1600 steps/rev) is ~300 deg/s; 180 deg/s leaves margin
-            for acceleration ramps and the 34HS59-5004D's torque drop with speed.
-        holding_torque: Holding torque [N m] (about 12 N m).
-        mass: Motor mass [kg].
-        steps_per_rev: Full steps per revolution (1.8 deg/step).
-    """
-
-    name: str = "34HS59-5004D"
-    max_velocity: float = math.pi
-    holding_torque: float = 12.0
-    mass: float = 5.4
-    steps_per_rev: int = 200
-
-
-MOTOR_34HS59 = MotorSpec()
 
 
 @dataclass(frozen=True)

@@ -2,12 +2,13 @@
 
 Real time: ticks on the monotonic clock at ``rate`` Hz, scheduled drift-free (tick k is due at
 ``t0 + k / rate``; a late tick is counted as an overrun and the schedule skips ahead rather than
-bunching ticks). Offline: as fast as possible over a replay, with a progress line.
+bunching ticks). Offline: as fast as possible over a replay, with a progress bar.
 
-Safety, independent of the solver: every command is clamped to the motor limits and to
-``max_rate * dt`` from the previous command. A watchdog sends the platform home (within the rate
-limits) when no valid telemetry arrived for ``watchdog_timeout`` seconds or the game is not in the
-DRIVING state. Ctrl-C parks the platform before returning.
+Safety, independent of the solver: every command goes through :func:`command_law` — the gain k on
+the tracking error, then :meth:`p3dof.limits.MotorLimits.clamp` (motor limits and ``rate * dt`` from
+the previous command). A watchdog sends the platform home (within the rate limits) when no valid
+telemetry arrived for ``watchdog_timeout`` seconds or the game is not in the DRIVING state. Ctrl-C
+parks the platform before returning.
 """
 
 from __future__ import annotations
@@ -16,99 +17,154 @@ import csv
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .cueing import MotionCueing, Profile, WorkspaceLimiter, load_profile
-from .kinematics import Platform, Target
+from .cueing import MotionCueing, Profile, load_profile
+from .exceptions import InvalidInputError
+from .kinematics import Platform
+from .limits import MotorLimits
 from .motor import StepperBank, StepperSettings
+from .sinks import SimulatedMotors, Sink
+from .telemetry.base import Source
 from .telemetry.sample import GameState, TelemetrySample
-from .telemetry.sources import Source
+from .values import Target
+from .workspace import WorkspaceLimiter
 
-__all__ = ["CsvSink", "Pipeline", "RunReport", "SimulatedMotors", "Sink"]
+__all__ = ["GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study", "write_outputs"]
 
-
-class Sink:
-    """Where motor commands go. ``write`` returns the actual angles if it knows them."""
-
-    name = "sink"
-
-    def open(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-    def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
-        raise NotImplementedError
-
-
-class SimulatedMotors(Sink):
-    """The stepper model (:mod:`p3dof.motor`) standing in for the hardware."""
-
-    name = "simulated"
-
-    def __init__(self, settings: StepperSettings | None = None) -> None:
-        self.bank = StepperBank(settings)
-
-    def write(self, t, commanded, dt):
-        return self.bank.update(commanded, dt)
+# one recorded row per tick, by name: (column, width)
+_COLUMNS: tuple[tuple[str, int], ...] = (
+    ("t", 1),
+    ("desired", 3),
+    ("commanded", 3),
+    ("actual", 3),
+    ("target", 3),
+    ("raw_target", 3),
+    ("telemetry", 6),
+    ("active", 1),
+)
+_WIDTH = sum(w for _, w in _COLUMNS)
 
 
-class CsvSink(Sink):
-    """Writes ``t_s, motor1_rad, motor2_rad, motor3_rad`` rows to a file."""
+def command_law(
+    desired: np.ndarray, actual: np.ndarray, previous: np.ndarray, k: float, limits: MotorLimits, dt: float
+) -> np.ndarray:
+    """The command sent to the motors: desired angles plus ``k`` times the tracking error (the paper's
+    gain), clamped to the limits and to ``rate * dt`` from the previous command [rad]."""
+    return limits.clamp(desired + k * (desired - actual), previous, dt).angles
 
-    name = "csv"
 
-    def __init__(self, path) -> None:
-        self.path = Path(path)
-        self._f = None
+@dataclass
+class RunSummary:
+    """What a run did, for people (``p3dof demo``/``run`` print it) and scripts (``--json``).
 
-    def open(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", newline="")  # noqa: SIM115 - closed in close()
-        self._w = csv.writer(self._f)
-        self._w.writerow(["t_s", "motor1_rad", "motor2_rad", "motor3_rad"])
+    Attributes:
+        solver, source, sink: What ran.
+        rate_hz: Control rate [Hz].
+        samples: Control ticks; active_samples: of which driven by telemetry.
+        telemetry: Source counters (received, accepted, rejected by reason, restarts).
+        samples_rejected: Telemetry samples rejected.
+        samples_saturated: Ticks whose target the soft limit compressed (inside the soft-limit zone).
+        limit_violations, rate_violations: Commands beyond a limit (must be 0).
+        watchdog_trips, overruns: Telemetry losses; late ticks.
+        latency_ms_p50, latency_ms_p99: Tick latency [ms].
+        sim_time_s, wall_time_s, real_time_factor: Session time, wall time and their ratio.
+        motor_gain_k: The gain k.
+        motors_deg: Per motor min/max desired angle [deg].
+        tracking_rms_deg: RMS of desired - actual [deg].
+        gain_k_rms_deg: RMS tracking error of the stepper model for other gains (offline runs).
+        device: Device counters (device runs).
+        files: Files written.
+        interrupted: The run was stopped by Ctrl-C / a signal.
+    """
 
-    def close(self) -> None:
-        if self._f:
-            self._f.close()
-            self._f = None
+    solver: str
+    source: str
+    sink: str
+    rate_hz: float
+    samples: int
+    active_samples: int
+    telemetry: dict[str, Any]
+    samples_rejected: int
+    samples_saturated: int
+    limit_violations: int
+    rate_violations: int
+    watchdog_trips: int
+    overruns: int
+    latency_ms_p50: float
+    latency_ms_p99: float
+    sim_time_s: float
+    wall_time_s: float
+    real_time_factor: float
+    motor_gain_k: float
+    motors_deg: dict[str, dict[str, float]] = field(default_factory=dict)
+    tracking_rms_deg: float | None = None
+    gain_k_rms_deg: dict[str, float] = field(default_factory=dict)
+    device: dict[str, Any] = field(default_factory=dict)
+    files: list[str] = field(default_factory=list)
+    interrupted: bool = False
 
-    def write(self, t, commanded, dt):
-        self._w.writerow([f"{t:.6f}", *(f"{x:.9f}" for x in commanded)])
-        return None
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data for JSON."""
+        return asdict(self)
 
 
 @dataclass
 class RunReport:
-    """What a run did: recorded arrays (SI) and statistics."""
+    """What a run did: recorded arrays (SI units, one row per control tick) and the summary.
+
+    Attributes:
+        t: (N,) session time [s].
+        desired: (N, 3) solver output [rad].
+        commanded: (N, 3) after the gain k and the limits [rad].
+        actual: (N, 3) reported by the sink (or = commanded) [rad].
+        target: (N, 3) heave [m], roll, pitch [rad] after the soft limit.
+        raw_target: (N, 3) before it.
+        telemetry: (N, 6) ax, ay, az [m/s^2], wx, wy, wz [rad/s] of the sample in use.
+        active: (N,) bool: telemetry driving the platform (False: watchdog / parking).
+        summary: :class:`RunSummary`.
+    """
 
     t: np.ndarray
     desired: np.ndarray
     commanded: np.ndarray
     actual: np.ndarray
-    target: np.ndarray  # (N, 3) heave [m], roll, pitch [rad] after limiting
-    raw_target: np.ndarray  # before limiting
-    telemetry: np.ndarray  # (N, 6) ax, ay, az, wx, wy, wz of the sample in use
-    active: np.ndarray  # (N,) bool: telemetry driving the platform (False: watchdog / parking)
-    stats: dict = field(default_factory=dict)
+    target: np.ndarray
+    raw_target: np.ndarray
+    telemetry: np.ndarray
+    active: np.ndarray
+    summary: RunSummary
+
+    @classmethod
+    def from_rows(cls, rows: list[tuple[float, ...]], summary: RunSummary) -> RunReport:
+        data = np.array(rows, float).reshape(-1, _WIDTH)
+        cols: dict[str, np.ndarray] = {}
+        i = 0
+        for name, w in _COLUMNS:
+            cols[name] = data[:, i] if w == 1 else data[:, i : i + w]
+            i += w
+        cols["active"] = cols["active"].astype(bool)
+        return cls(summary=summary, **cols)
 
 
 class Pipeline:
     """Telemetry to motors.
 
     Args:
-        source: A :class:`~p3dof.telemetry.sources.Source`.
+        source: A :class:`~p3dof.telemetry.base.Source`.
         sink: Where commands go (default: simulated motors).
         solver: Solver name (``solvers.available()``), default ``"closed-form"``.
         profile: Cueing profile (default: the bundled one).
         platform: Geometry/kinematics (default Table I).
-        rate: Control rate [Hz] (100-1000 sensible).
+        rate: Control rate [Hz] (1-5000).
         watchdog_timeout: No valid telemetry for this long [s] -> ease home.
-        max_rate: Motor step-rate limit [rad/s] (default: the solver's default).
+        limits: Motor limits for the solver, this pipeline and the sink (default: from the geometry
+            and the motor figures).
+        max_rate: Shortcut: replaces ``limits.rate`` [rad/s].
         record: Keep arrays for plots / CSV (disable for endless live runs).
     """
 
@@ -122,13 +178,18 @@ class Pipeline:
         platform: Platform | None = None,
         rate: float = 100.0,
         watchdog_timeout: float = 0.5,
+        limits: MotorLimits | None = None,
         max_rate: float | None = None,
         record: bool = True,
     ) -> None:
         import solvers
 
-        if not (math.isfinite(rate) and 1.0 <= rate <= 5000.0):
-            raise ValueError(f"rate must be in [1, 5000] Hz, got {rate!r}")
+        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 1.0 <= rate <= 5000.0):
+            raise InvalidInputError("rate", rate, "must be in [1, 5000] Hz")
+        if not (
+            isinstance(watchdog_timeout, (int, float)) and math.isfinite(watchdog_timeout) and watchdog_timeout > 0
+        ):
+            raise InvalidInputError("watchdog_timeout", watchdog_timeout, "must be a positive number of seconds")
         self.source = source
         self.sink = sink if sink is not None else SimulatedMotors()
         self.platform = platform or Platform()
@@ -136,24 +197,36 @@ class Pipeline:
         self.cueing = MotionCueing(self.profile)
         p = self.profile.platform
         self.limiter = WorkspaceLimiter(self.platform, p.soft_knee, p.soft_margin)
-        opts = {} if max_rate is None else {"max_rate": max_rate}
-        self.solver = solvers.create(solver, self.platform, **opts)
+        lim = limits if limits is not None else MotorLimits.from_geometry(self.platform.geometry)
+        if max_rate is not None:
+            lim = lim.with_(rate=max_rate)
+        self.limits = lim
+        self.solver = solvers.create(solver, self.platform, limits=lim)
         self.solver_name = solver
-        self.max_rate = self.solver.max_rate
-        self.limit = self.platform.geometry.motor_limit
         self.k = p.motor_gain_k
         self.rate = float(rate)
         self.dt = 1.0 / self.rate
-        self.watchdog_timeout = watchdog_timeout
+        self.watchdog_timeout = float(watchdog_timeout)
         self.record = record
-        self._rows: list = []
+        self._rows: list[tuple[float, ...]] = []
         self._reset_state()
+
+    @property
+    def limit(self) -> float:
+        """Motor position limit [rad]."""
+        return self.limits.position
+
+    @property
+    def max_rate(self) -> float:
+        """Motor rate limit [rad/s]."""
+        return self.limits.rate
 
     def _reset_state(self) -> None:
         self.latest: TelemetrySample | None = None
         self.last_valid = -math.inf
         self.commanded = np.zeros(3)
         self.actual = np.zeros(3)
+        self._desired = np.zeros(3)
         self.counters = {
             "ticks": 0,
             "active_ticks": 0,
@@ -168,6 +241,7 @@ class Pipeline:
 
     # ---------------------------------------------------------------------- one tick
     def tick(self, now: float) -> None:
+        """One control tick at session time ``now`` [s]."""
         t0 = time.perf_counter()
         for s in self.source.poll(now):
             self.latest = s
@@ -175,6 +249,7 @@ class Pipeline:
         s = self.latest
         active = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
         if active:
+            assert s is not None
             raw = self.cueing.update(s, self.dt)
             target, sat = self.limiter(raw)
             self.counters["saturated"] += int(sat)
@@ -188,22 +263,28 @@ class Pipeline:
         self._command(target, now)
         self._lat.append(time.perf_counter() - t0)
         if self.record:
-            tel = (s.accel + s.angular_velocity) if s is not None else (0.0,) * 6
+            tel = (*s.accel, *s.angular_velocity) if s is not None else (0.0,) * 6
             self._rows.append(
-                (now, *self._desired, *self.commanded, *self.actual, *target.as_array(), *raw.as_array(), *tel, active)
+                (
+                    now,
+                    *self._desired,
+                    *self.commanded,
+                    *self.actual,
+                    *target.as_array(),
+                    *raw.as_array(),
+                    *tel,
+                    float(active),
+                )
             )
 
     def _command(self, target: Target, now: float) -> None:
         res = self.solver.step(target, self.dt)
-        desired = res.motor_angles
-        self._desired = desired
-        cmd = desired + self.k * (desired - self.actual)
+        self._desired = res.motor_angles
         prev = self.commanded
-        step = self.max_rate * self.dt
-        cmd = np.clip(np.clip(cmd, prev - step, prev + step), -self.limit, self.limit)
+        cmd = command_law(self._desired, self.actual, prev, self.k, self.limits, self.dt)
         # independent check of what leaves the pipeline
-        self.counters["limit_violations"] += int(np.any(np.abs(cmd) > self.limit + 1e-12))
-        self.counters["rate_violations"] += int(np.any(np.abs(cmd - prev) > step * (1 + 1e-9) + 1e-15))
+        self.counters["limit_violations"] += int(np.any(np.abs(cmd) > self.limits.position))
+        self.counters["rate_violations"] += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
         self.commanded = cmd
         act = self.sink.write(now, cmd, self.dt)
         self.actual = cmd.copy() if act is None else np.asarray(act, float)
@@ -213,28 +294,29 @@ class Pipeline:
     def run_offline(self, duration: float | None = None, progress: bool = True) -> RunReport:
         """As fast as possible over a replay source (session time is simulated)."""
         if not self.source.replay:
-            raise ValueError("offline mode needs a replay source (sample or file://); use run_realtime")
+            raise InvalidInputError("source", self.source.url, "offline mode needs a replay source (sample or file://)")
         total = self.source.duration if duration is None else duration
         n = math.floor(total * self.rate + 1e-9) + 1
         wall0 = time.perf_counter()
         self.source.open()
-        self.sink.open()
+        self.sink.open(self.limits)
+        bar = _progress_bar(n) if progress else None
         try:
             for k in range(n):
                 self.tick(k * self.dt)
-                if progress and (k % max(1, n // 20) == 0 or k == n - 1):
-                    _progress(k + 1, n)
+                if bar is not None:
+                    bar.update(1)
         finally:
+            if bar is not None:
+                bar.close()
             self.sink.close()
             self.source.close()
-        if progress:
-            print(file=sys.stderr)
         return self._report(time.perf_counter() - wall0, n * self.dt)
 
     def run_realtime(self, duration: float | None = None, park_timeout: float = 10.0) -> RunReport:
         """On the monotonic clock; Ctrl-C (KeyboardInterrupt) parks the platform and returns."""
         self.source.open()
-        self.sink.open()
+        self.sink.open(self.limits)
         wall0 = time.monotonic()
         k = 0
         interrupted = False
@@ -258,7 +340,7 @@ class Pipeline:
                 self.sink.close()
                 self.source.close()
         rep = self._report(time.monotonic() - wall0, k * self.dt)
-        rep.stats["interrupted"] = interrupted
+        rep.summary.interrupted = interrupted
         return rep
 
     def park(self, k: int = 0, wall0: float | None = None, timeout: float = 10.0, realtime: bool = True) -> bool:
@@ -278,87 +360,88 @@ class Pipeline:
         return False
 
     def _report(self, wall: float, sim_time: float) -> RunReport:
-        cols = np.array([r[:-1] for r in self._rows], float).reshape(-1, 22)
-        active = np.array([r[-1] for r in self._rows], bool)
         lat = np.array(self._lat) if self._lat else np.zeros(1)
         st = self.source.stats
         c = self.counters
-        desired = cols[:, 1:4]
-        summary = {
-            "solver": self.solver_name,
-            "source": self.source.url,
-            "sink": self.sink.name,
-            "rate_hz": self.rate,
-            "samples": c["ticks"],
-            "active_samples": c["active_ticks"],
-            "telemetry": st.as_dict(),
-            "samples_rejected": st.rejected_total,
-            "samples_saturated": c["saturated"],
-            "limit_violations": c["limit_violations"],
-            "rate_violations": c["rate_violations"],
-            "watchdog_trips": c["watchdog_trips"],
-            "overruns": c["overruns"],
-            "latency_ms_p50": float(np.percentile(lat, 50) * 1e3),
-            "latency_ms_p99": float(np.percentile(lat, 99) * 1e3),
-            "sim_time_s": sim_time,
-            "wall_time_s": wall,
-            "real_time_factor": sim_time / wall if wall > 0 else math.inf,
-            "motor_gain_k": self.k,
-        }
-        if len(cols):
-            summary["motors_deg"] = {
+        summary = RunSummary(
+            solver=self.solver_name,
+            source=self.source.url,
+            sink=self.sink.name,
+            rate_hz=self.rate,
+            samples=c["ticks"],
+            active_samples=c["active_ticks"],
+            telemetry=st.as_dict(),
+            samples_rejected=st.rejected_total,
+            samples_saturated=c["saturated"],
+            limit_violations=c["limit_violations"],
+            rate_violations=c["rate_violations"],
+            watchdog_trips=c["watchdog_trips"],
+            overruns=c["overruns"],
+            latency_ms_p50=float(np.percentile(lat, 50) * 1e3),
+            latency_ms_p99=float(np.percentile(lat, 99) * 1e3),
+            sim_time_s=sim_time,
+            wall_time_s=wall,
+            real_time_factor=sim_time / wall if wall > 0 else math.inf,
+            motor_gain_k=self.k,
+            device=self.sink.stats(),
+        )
+        rep = RunReport.from_rows(self._rows, summary)
+        if len(rep.t):
+            summary.motors_deg = {
                 f"motor{n + 1}": {
-                    "min": float(np.degrees(desired[:, n].min())),
-                    "max": float(np.degrees(desired[:, n].max())),
+                    "min": float(np.degrees(rep.desired[:, n].min())),
+                    "max": float(np.degrees(rep.desired[:, n].max())),
                 }
                 for n in range(3)
             }
-            err = np.degrees(cols[:, 1:4] - cols[:, 7:10])
-            summary["tracking_rms_deg"] = float(np.sqrt(np.mean(err**2)))
-        return RunReport(
-            t=cols[:, 0],
-            desired=desired,
-            commanded=cols[:, 4:7],
-            actual=cols[:, 7:10],
-            target=cols[:, 10:13],
-            raw_target=cols[:, 13:16],
-            telemetry=cols[:, 16:22],
-            active=active,
-            stats=summary,
-        )
+            summary.tracking_rms_deg = tracking_rms_deg(rep.desired, rep.actual)
+        return rep
 
 
-def _progress(i: int, n: int) -> None:
-    w = 30
-    f = i / n
-    sys.stderr.write(f"\r[{'#' * int(f * w):<{w}}] {f * 100:5.1f}% ({i}/{n} ticks)")
-    sys.stderr.flush()
+def tracking_rms_deg(desired: np.ndarray, actual: np.ndarray) -> float:
+    """RMS over motors and ticks of desired - actual [deg]."""
+    return float(np.degrees(np.sqrt(np.mean(np.square(desired - actual)))))
+
+
+def _progress_bar(n: int) -> Any:
+    """A tqdm bar on stderr in control ticks (tqdm handles non-TTY output)."""
+    from tqdm import tqdm
+
+    return tqdm(total=n, unit="tick", file=sys.stderr, leave=False, mininterval=0.2, desc="replay")
+
+
+@dataclass(frozen=True)
+class GainPoint:
+    """RMS tracking error of the stepper model [deg] with gain ``k``."""
+
+    k: float
+    rms_deg: float
 
 
 def gain_study(
     report: RunReport,
-    ks=(0.0, 0.5, 1.0, 2.0),
+    limits: MotorLimits,
+    ks: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0),
     settings: StepperSettings | None = None,
-    limit: float = math.pi / 4,
-    max_rate: float = math.pi,
-) -> dict[str, float]:
-    """RMS tracking error [deg] of the stepper model for several gains k on the same desired run."""
-    out = {}
-    dts = np.diff(report.t, prepend=report.t[0])
+) -> list[GainPoint]:
+    """RMS tracking error [deg] of the stepper model for several gains k on the same desired run.
+
+    The same :func:`command_law` and tick times as the pipeline, so for the run's own k (and a
+    simulated sink with the same ``settings``) the figure equals the run summary's.
+    """
+    out = []
+    dt_nominal = float(report.t[1] - report.t[0]) if len(report.t) > 1 else 0.01
+    dts = np.diff(report.t, prepend=report.t[0] - dt_nominal) if len(report.t) else np.zeros(0)
     for k in ks:
         bank = StepperBank(settings)
         prev = np.zeros(3)
         act = np.zeros(3)
-        errs = []
-        for d, dt in zip(report.desired, dts):
-            dt = dt if dt > 0 else 1e-3
-            cmd = d + k * (d - act)
-            step = max_rate * dt
-            cmd = np.clip(np.clip(cmd, prev - step, prev + step), -limit, limit)
-            act = bank.update(cmd, dt)
-            prev = cmd
-            errs.append(d - act)
-        out[f"{k:g}"] = float(np.degrees(np.sqrt(np.mean(np.square(errs)))))
+        acts = np.empty_like(report.desired)
+        for i, (d, dt) in enumerate(zip(report.desired, dts)):
+            prev = command_law(d, act, prev, k, limits, float(dt) if dt > 0 else dt_nominal)
+            act = bank.update(prev, float(dt) if dt > 0 else dt_nominal)
+            acts[i] = act
+        out.append(GainPoint(float(k), tracking_rms_deg(report.desired, acts) if len(acts) else 0.0))
     return out
 
 
@@ -377,12 +460,8 @@ def write_outputs(report: RunReport, out_dir: str | Path, limit: float, k: float
         w = csv.writer(f)
         w.writerow(header)
         for i in range(len(report.t)):
-            w.writerow(
-                [f"{report.t[i]:.4f}"]
-                + [f"{x:.8f}" for x in (*report.desired[i], *report.commanded[i], *report.actual[i])]
-                + [f"{x:.8f}" for x in report.target[i]]
-                + [int(report.active[i])]
-            )
+            vals = (report.t[i], *report.desired[i], *report.commanded[i], *report.actual[i], *report.target[i])
+            w.writerow([repr(float(x)) for x in vals] + [int(report.active[i])])
     return [
         csv_path,
         viz.plot_motor_angles(report, out / "fig7_motor_angles.png", limit),

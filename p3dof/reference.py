@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .geometry import TABLE_I, PlatformGeometry
-from .kinematics import Platform, Pose, Target
+from .kinematics import Platform
+from .values import Pose, Target
 
 __all__ = ["DEFAULT_PATH", "SITUATIONS", "ReferencePose", "dump", "generate", "load", "situation_motor_angles"]
 
@@ -70,12 +71,12 @@ def situation_motor_angles(spec, platform: Platform) -> np.ndarray:
 
 
 def generate(geometry: PlatformGeometry | None = None) -> list[ReferencePose]:
-    """Assemble every situation with MuJoCo (:meth:`p3dof.model.MujocoModel.assemble`)."""
-    from .model import MujocoModel
+    """Assemble every situation with MuJoCo (:meth:`p3dof.engines.mujoco.MujocoModel.assemble`)."""
+    from .engines.mujoco import MujocoModel
 
     g = geometry if geometry is not None else TABLE_I
     platform = Platform(g)
-    mj = MujocoModel(g)
+    mj = MujocoModel.from_geometry(g)
     out = []
     for name, (desc, spec) in SITUATIONS.items():
         m = situation_motor_angles(spec, platform)

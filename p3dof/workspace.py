@@ -1,6 +1,7 @@
 """Workspace analysis: what heave/roll/pitch the platform can reach within the motor limits.
 
-All functions are vectorised over the closed form (``Platform.inverse_batch``).
+All functions are vectorised over the closed form (``Platform.inverse_batch``). The soft workspace
+limit of the pipeline (:class:`WorkspaceLimiter`) is a reachability search and lives here too.
 """
 
 from __future__ import annotations
@@ -11,10 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .kinematics import Platform, Target
+from .exceptions import UnreachableError
+from .kinematics import Platform
+from .values import Target
 
 __all__ = [
     "Extents",
+    "MotorRates",
+    "WorkspaceLimiter",
     "extents",
     "heave_range_vs_tilt",
     "jacobian_grid",
@@ -121,13 +126,36 @@ def jacobian_grid(
     return a, a, J.reshape(n, n, 3, 3), cond.reshape(n, n)
 
 
-def motor_rates_at(platform: Platform | None = None, target: Target | None = None) -> dict:
+@dataclass(frozen=True)
+class MotorRates:
+    """Largest motor speed [deg/s] needed for a unit task rate at a pose.
+
+    Attributes:
+        heave_100mm_s: For 100 mm/s of heave.
+        roll_10deg_s: For 10 deg/s of roll.
+        pitch_10deg_s: For 10 deg/s of pitch.
+    """
+
+    heave_100mm_s: float
+    roll_10deg_s: float
+    pitch_10deg_s: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "heave_100mm_s": self.heave_100mm_s,
+            "roll_10deg_s": self.roll_10deg_s,
+            "pitch_10deg_s": self.pitch_10deg_s,
+        }
+
+
+def motor_rates_at(platform: Platform | None = None, target: Target | None = None) -> MotorRates:
     """Motor speeds [deg/s] needed for 100 mm/s heave, 10 deg/s roll and 10 deg/s pitch at a pose
     (home by default): the largest of the three motors for each."""
     p = platform or Platform()
     J = p.motor_jacobian(target or Target())
-    rates = {"heave_100mm_s": 0.1, "roll_10deg_s": math.radians(10), "pitch_10deg_s": math.radians(10)}
-    return {k: float(np.degrees(np.max(np.abs(J[:, j] * v)))) for j, (k, v) in enumerate(rates.items())}
+    rates = (0.1, math.radians(10), math.radians(10))
+    h, r, pt = (float(np.degrees(np.max(np.abs(J[:, j] * v)))) for j, v in enumerate(rates))
+    return MotorRates(h, r, pt)
 
 
 def plot_workspace(path: str | Path, platform: Platform | None = None, heaves=(-0.04, -0.02, 0.0, 0.02, 0.04)) -> Path:
@@ -169,3 +197,101 @@ def plot_workspace(path: str | Path, platform: Platform | None = None, heaves=(-
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+class WorkspaceLimiter:
+    """Smooth soft limit of a target into the reachable workspace.
+
+    Along the ray from home through the target, let ``u`` be the target's fraction of the distance
+    to the workspace edge. ``u <= knee`` passes unchanged; beyond, ``u`` is compressed by
+    ``knee + (L - knee) tanh((u - knee)/(L - knee))`` with ``L = 1 - margin`` — C1-smooth, monotone,
+    and always strictly inside.
+
+    The edge along a direction is found with three vectorised closed-form batches on a grid that
+    depends only on the direction (in units of :attr:`SCALE`), so one ray always gets the same edge
+    and the output is exactly monotone along it; resolution ~1e-4 of the edge distance.
+    """
+
+    SCALE = np.array([0.1, 0.5, 0.5])
+    """Normalisation of (heave [m], roll [rad], pitch [rad]) for the search grid."""
+
+    def __init__(self, platform: Platform, knee: float = 0.7, margin: float = 0.02) -> None:
+        self.platform = platform
+        self.knee = knee
+        self.L = 1.0 - margin
+        self._grid = np.linspace(0.0, 2.0, 33)[1:]
+        self._ray = np.linspace(0.0, 1.0, 9)[1:]
+        self._last: tuple[np.ndarray, float] | None = None  # (direction, edge) of the last search
+
+    def _reachable(self, pts: np.ndarray) -> np.ndarray:
+        return self.platform.reachable(pts[:, 0], pts[:, 1], pts[:, 2])
+
+    def edge_distance(self, direction: np.ndarray) -> float:
+        """Normalised distance from home to the workspace edge along a unit ``direction``.
+
+        The same direction always gives the same edge (cached), so the limit is exactly monotone
+        along a ray; a direction close to the previous one starts from a narrow bracket around the
+        previous edge (two batches instead of three).
+        """
+        last = self._last
+        if last is not None and np.array_equal(last[0], direction):
+            return last[1]
+        n = direction * self.SCALE
+        lam, rounds, lo = self._grid, 3, 0.0
+        if last is not None and float(np.dot(last[0], direction)) > 0.999 and 0.0 < last[1] < self._grid[-1]:
+            e = last[1]
+            lam = np.linspace(0.95 * e, 1.05 * e, 26)
+            ok = self._reachable(lam[:, None] * n[None, :])
+            if ok[0] and not ok[-1]:
+                i = int(np.argmin(ok))
+                lam, rounds = np.linspace(lam[i - 1], lam[i], 27)[1:-1], 1
+                lo = float(lam[0]) - (lam[1] - lam[0])
+            else:
+                lam = self._grid
+        edge = self._search(n, lam, rounds, lo)
+        self._last = (direction.copy(), edge)
+        return edge
+
+    def _search(self, n: np.ndarray, lam: np.ndarray, rounds: int, lo: float) -> float:
+        for _ in range(rounds):
+            ok = self._reachable(lam[:, None] * n[None, :])
+            if ok.all():
+                return float(lam[-1])
+            i = int(np.argmin(ok))
+            lo = float(lam[i - 1]) if i > 0 else lo
+            hi = float(lam[i])
+            lam = np.linspace(lo, hi, 27)[1:-1]
+        return lo
+
+    def edge_fraction(self, target: Target) -> float:
+        """``u``: 0 at home, 1 on the workspace edge along the ray (> 1 outside)."""
+        a = target.as_array() / self.SCALE
+        r = float(np.linalg.norm(a))
+        if r == 0.0:
+            return 0.0
+        e = self.edge_distance(a / r)
+        return math.inf if e <= 0.0 else r / e
+
+    def __call__(self, target: Target) -> tuple[Target, bool]:
+        """(limited target, whether it was compressed)."""
+        a = target.as_array()
+        if not a.any():
+            return target, False
+        # untouched if the whole way from home to target / knee is reachable (checked at 8 points:
+        # at extreme tilts the reachable set has islands, so the end point alone proves nothing)
+        if self._reachable(np.vstack([a, self._ray[:, None] * a[None, :] / self.knee])).all():
+            return target, False
+        u = self.edge_fraction(target)
+        if u <= self.knee:  # grid says inside: verify exactly, never return an unreachable target
+            try:
+                self.platform.inverse(target)
+                return target, False
+            except UnreachableError:
+                return self.platform.inverse(target, saturate=True).target, True
+        k, L = self.knee, self.L
+        limited = target.scaled((k + (L - k) * math.tanh((u - k) / (L - k))) / u) if math.isfinite(u) else Target()
+        try:
+            self.platform.inverse(limited)
+        except UnreachableError:  # a hole between grid points: fall back to the exact saturation
+            limited = self.platform.inverse(limited, saturate=True).target
+        return limited, True

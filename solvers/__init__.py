@@ -6,59 +6,67 @@
 >>> s = solvers.create("pinocchio-qp", max_rate=3.0)
 >>> r = s.step(p3dof.Target(heave=0.02), dt=0.01)   # one real-time tick  # doctest: +SKIP
 
-Backends register only if their imports work (mink needs mink + mujoco + qpsolvers; pinocchio-qp
-needs osqp), like qpsolvers' ``available_solvers``.
+Each backend declares what it needs (every backend uses a Pinocchio model as the referee that
+evaluates results); :func:`available` lists only the backends whose dependencies import, and
+:func:`create` builds exactly those (the same registry pattern as :mod:`p3dof.registry`).
+
+The package is installed as the top-level ``solvers`` (the product brief fixes that folder); the
+marker ``__p3dof__`` lets p3dof detect another distribution's ``solvers`` shadowing it
+(``docs/packaging.md``).
 """
 
 from __future__ import annotations
 
-import importlib
+from typing import Any
 
 from p3dof.exceptions import UnknownSolverError
+from p3dof.registry import Registry, UnknownNameError
 
-from .base import DEFAULT_MAX_RATE, Result, Solver
+from .base import DEFAULT_MAX_RATE, ActiveLimit, LimitKind, PassiveViolation, Result, Solver
 
-__all__ = ["DEFAULT_MAX_RATE", "Result", "Solver", "available", "create", "register"]
+__all__ = [
+    "DEFAULT_MAX_RATE",
+    "REGISTRY",
+    "ActiveLimit",
+    "LimitKind",
+    "PassiveViolation",
+    "Result",
+    "Solver",
+    "available",
+    "create",
+]
 
-_REGISTRY: dict[str, type[Solver]] = {}
-_BACKENDS = (
-    ("closed-form", "solvers.closed_form", "ClosedFormSolver", ()),
-    ("mink", "solvers.mink_qp", "MinkSolver", ("mink", "mujoco", "qpsolvers")),
-    ("newton", "solvers.newton", "NewtonSolver", ("pinocchio",)),
-    ("pinocchio-qp", "solvers.pinocchio_qp", "PinocchioQPSolver", ("pinocchio", "osqp")),
+__p3dof__ = True
+
+REGISTRY: Registry[type[Solver]] = Registry("solver")
+REGISTRY.add("closed-form", "solvers.closed_form:ClosedFormSolver", ("pinocchio",), "the paper's recursive method")
+REGISTRY.add(
+    "mink", "solvers.mink_qp:MinkSolver", ("pinocchio", "mink", "mujoco", "qpsolvers"), "QP diff-IK, mink on MuJoCo"
 )
-_UNAVAILABLE: dict[str, str] = {}
-
-
-def register(cls: type[Solver]) -> type[Solver]:
-    """Register a solver class under ``cls.name``."""
-    _REGISTRY[cls.name] = cls
-    return cls
-
-
-for _name, _mod, _cls, _deps in _BACKENDS:
-    try:
-        for _d in _deps:
-            importlib.import_module(_d)
-        register(getattr(importlib.import_module(_mod), _cls))
-    except ImportError as _e:  # pragma: no cover - depends on the installation
-        _UNAVAILABLE[_name] = str(_e)
+REGISTRY.add("newton", "solvers.newton:NewtonSolver", ("pinocchio",), "Levenberg-Marquardt on [task; closure]")
+REGISTRY.add(
+    "pinocchio-qp",
+    "solvers.pinocchio_qp:PinocchioQPSolver",
+    ("pinocchio", "osqp", "scipy"),
+    "QP diff-IK, Pinocchio + OSQP set up once",
+)
 
 
 def available() -> list[str]:
-    """Names of the solvers whose dependencies import."""
-    return sorted(_REGISTRY)
+    """Names of the solvers whose declared dependencies import (sorted)."""
+    return REGISTRY.available()
 
 
-def create(name: str, platform=None, **options) -> Solver:
+def create(name: str, platform: Any = None, **options: Any) -> Solver:
     """Instantiate a solver by name.
 
     Raises:
         UnknownSolverError: The name is not registered (the message lists the available ones).
+        UnavailableError: Registered, but a dependency is missing (the message has the install hint).
         InvalidOptionError: An option the solver does not know.
     """
     try:
-        cls = _REGISTRY[name]
-    except KeyError:
+        cls = REGISTRY.get(name)
+    except UnknownNameError:
         raise UnknownSolverError(name, available()) from None
     return cls(platform, **options)

@@ -1,53 +1,99 @@
 """The solver interface shared by every IK backend.
 
-A solver keeps a state (all joint coordinates q, order :data:`p3dof.model.JOINT_NAMES`) and offers:
+A solver keeps a state (all joint coordinates q, order :data:`p3dof.description.JOINT_NAMES`) and offers:
 
 * :meth:`Solver.reset` — put the state at given motor angles (assembled), home by default;
 * :meth:`Solver.solve` — full IK: iterate to convergence (position limits only, no rate limit);
 * :meth:`Solver.step` — one differential step of ``dt`` seconds, as a real-time loop calls it.
 
 Every step is bounded twice: the backend's own limits (QP bounds, clamps), then a safety layer here
-that clips each motor into ``[-limit, limit]`` and to ``max_rate * dt`` (and the acceleration bound)
-whatever the backend returned, and projects the passive joints back onto the loop closures. So no
-backend can leave a limit, even for an unreachable or wildly jumping target.
+that clamps the motors with :meth:`p3dof.limits.MotorLimits.clamp` (position, ``rate * dt``, and the
+acceleration bound) whatever the backend returned, and projects the passive joints back onto the
+loop closures. So no backend can leave a limit, even for an unreachable or wildly jumping target.
 """
 
 from __future__ import annotations
 
 import abc
+import enum
 import math
 import time
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 import p3dof
-from p3dof.description import MOTOR_34HS59
+from p3dof.description import JOINT_NAMES, KNEE_Q, MOTOR_Q
+from p3dof.engines.pinocchio import PinocchioModel
 from p3dof.exceptions import InvalidInputError, InvalidOptionError, PassiveJointError
-from p3dof.kinematics import Target, euler_zyx
-from p3dof.model import JOINT_NAMES, PinocchioModel
+from p3dof.limits import MOTOR_34HS59, MotorLimits
+from p3dof.values import Pose, Target, euler_zyx
 
-__all__ = ["DEFAULT_MAX_RATE", "Result", "Solver", "coerce_target"]
+__all__ = ["DEFAULT_MAX_RATE", "ActiveLimit", "LimitKind", "PassiveViolation", "Result", "Solver", "coerce_target"]
 
 DEFAULT_MAX_RATE = MOTOR_34HS59.max_velocity
-"""Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.description.MotorSpec`)."""
-
-MOTOR_Q = np.array([JOINT_NAMES.index(f"motor{n}") for n in (1, 2, 3)])
-KNEE_Q = np.array([JOINT_NAMES.index(f"knee{n}") for n in (1, 2, 3)])
-BALL_Q = np.array([JOINT_NAMES.index(j) for j in ("ball1_z", "ball1_y", "ball1_x")])
-PASSIVE_Q = np.r_[KNEE_Q, BALL_Q]
-SNAP = 1e-7  # a motor within this of its limit [rad] is put exactly on it
+"""Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.limits.MotorSpec`)."""
 
 
-def coerce_target(target) -> Target:
+def coerce_target(target: object) -> Target:
+    """A :class:`p3dof.Target` from a Target or a (heave, roll, pitch) triple.
+
+    Raises:
+        InvalidInputError: Anything else, or a non-finite value.
+    """
     if isinstance(target, Target):
         return target
     try:
-        h, r, p = target
+        h, r, p = target  # type: ignore[misc]
     except (TypeError, ValueError):
         raise InvalidInputError("target", target, "must be a p3dof.Target or (heave, roll, pitch)") from None
     return Target(h, r, p)
+
+
+class LimitKind(str, enum.Enum):
+    """Which motor limit acted on a step."""
+
+    POSITION = "position"
+    RATE = "rate"
+    ACCEL = "accel"
+
+
+@dataclass(frozen=True)
+class ActiveLimit:
+    """One limit that was active on a motor (``str()`` gives e.g. ``"motor2:rate"``).
+
+    Attributes:
+        motor: Motor number, 1-based.
+        kind: :class:`LimitKind`.
+    """
+
+    motor: int
+    kind: LimitKind
+
+    def __str__(self) -> str:
+        return f"motor{self.motor}:{self.kind.value}"
+
+
+@dataclass(frozen=True)
+class PassiveViolation:
+    """A passive joint outside its allowed range.
+
+    Attributes:
+        joint: ``"knee1".."knee3"`` or ``"rod_end1".."rod_end3"``.
+        value: The angle [rad] (knee angle, or rod-end misalignment).
+        lower, upper: The allowed range [rad].
+    """
+
+    joint: str
+    value: float
+    lower: float
+    upper: float
+
+    def __str__(self) -> str:
+        if self.joint.startswith("knee"):
+            return f"{self.joint} at {math.degrees(self.value):.1f} deg outside the allowed range"
+        return f"rod end {self.joint[-1]} misaligned {math.degrees(self.value):.1f} deg"
 
 
 @dataclass(frozen=True)
@@ -62,11 +108,11 @@ class Result:
         iterations: Iterations (``solve``) or 1 (``step``).
         task_error: (3,) heave [m], roll [rad], pitch [rad] error (achieved - target).
         closure_residual: Largest loop-closure residual [m].
-        limited: Limits that were active, e.g. ``("motor1:position", "motor2:rate")``.
+        limited: The limits that were active, as :class:`ActiveLimit` values.
         solve_time: Wall time of the backend work [s].
         pose: Achieved plate pose.
-        passive_ok: Knee angles and rod-end misalignments within the configured ranges.
-        warnings: Human-readable notes (passive-joint violations, unreachable target).
+        passive: Passive joints outside their ranges (empty when all are fine).
+        warnings: Human-readable notes (the passive violations, an unreachable target).
     """
 
     motor_angles: np.ndarray
@@ -76,11 +122,16 @@ class Result:
     iterations: int
     task_error: np.ndarray
     closure_residual: float
-    limited: tuple[str, ...]
+    limited: tuple[ActiveLimit, ...]
     solve_time: float
-    pose: p3dof.Pose
-    passive_ok: bool = True
+    pose: Pose
+    passive: tuple[PassiveViolation, ...] = ()
     warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def passive_ok(self) -> bool:
+        """Knee angles and rod-end misalignments within the configured ranges."""
+        return not self.passive
 
     @property
     def knee_angles(self) -> np.ndarray:
@@ -90,14 +141,20 @@ class Result:
     def task_error_norm(self) -> float:
         return float(np.linalg.norm(self.task_error))
 
+    def limited_kinds(self, kind: LimitKind) -> tuple[int, ...]:
+        """Motors (1-based) on which limit ``kind`` was active."""
+        return tuple(a.motor for a in self.limited if a.kind == kind)
+
 
 class Solver(abc.ABC):
     """Base class of the IK backends.
 
     Args:
         platform: The platform (geometry); default Table I.
-        max_rate: Step-rate limit per motor [rad/s].
-        max_accel: Optional acceleration limit per motor [rad/s^2]; ``None`` disables it.
+        limits: Motor limits (position, rate, acceleration); default
+            ``MotorLimits.from_geometry(platform.geometry)``.
+        max_rate: Shortcut: replaces ``limits.rate`` [rad/s].
+        max_accel: Shortcut: replaces ``limits.accel`` [rad/s^2].
         tol: Convergence tolerance on the task error (norm of heave [m], roll, pitch [rad]).
         max_iterations: Iteration cap of :meth:`solve`.
         knee_range: Allowed knee angles (lower, upper) [rad].
@@ -107,25 +164,27 @@ class Solver(abc.ABC):
     """
 
     name: ClassVar[str] = ""
-    OPTIONS: ClassVar[dict[str, object]] = {}
+    OPTIONS: ClassVar[dict[str, Any]] = {}
 
     def __init__(
         self,
         platform: p3dof.Platform | None = None,
         *,
-        max_rate: float = DEFAULT_MAX_RATE,
+        limits: MotorLimits | None = None,
+        max_rate: float | None = None,
         max_accel: float | None = None,
         tol: float = 1e-10,
         max_iterations: int = 100,
         knee_range: tuple[float, float] = (math.radians(20.0), math.radians(160.0)),
         max_misalignment: float = math.radians(45.0),
         strict_passive: bool = False,
-        **options,
+        **options: Any,
     ) -> None:
         self.platform = platform if platform is not None else p3dof.Platform()
         g = self.platform.geometry
         valid = sorted(
             [
+                "limits",
                 "max_rate",
                 "max_accel",
                 "tol",
@@ -140,27 +199,45 @@ class Solver(abc.ABC):
             if k not in self.OPTIONS:
                 raise InvalidOptionError(self.name, k, valid)
         self.options = {**self.OPTIONS, **options}
-        for key, val, positive in (("max_rate", max_rate, True), ("tol", tol, True)):
-            if not (isinstance(val, (int, float)) and math.isfinite(val) and (val > 0 or not positive)):
+        lim = limits if limits is not None else MotorLimits.from_geometry(g)
+        for key, val in (("max_rate", max_rate), ("max_accel", max_accel), ("tol", tol)):
+            if val is not None and not (
+                isinstance(val, (int, float)) and not isinstance(val, bool) and math.isfinite(val) and val > 0
+            ):
                 raise InvalidOptionError(self.name, key, valid, f"must be a positive finite number, got {val!r} for")
-        if max_accel is not None and not (math.isfinite(max_accel) and max_accel > 0):
-            raise InvalidOptionError(self.name, "max_accel", valid, "must be positive or None, got for")
-        if int(max_iterations) < 1:
-            raise InvalidOptionError(self.name, "max_iterations", valid, "must be >= 1 for")
-        self.max_rate = float(max_rate)
-        self.max_accel = None if max_accel is None else float(max_accel)
+        if max_rate is not None:
+            lim = lim.with_(rate=float(max_rate))
+        if max_accel is not None:
+            lim = lim.with_(accel=float(max_accel))
+        if not isinstance(max_iterations, int) or max_iterations < 1:
+            raise InvalidOptionError(self.name, "max_iterations", valid, "must be an integer >= 1 for")
+        self.limits = lim
         self.tol = float(tol)
         self.max_iterations = int(max_iterations)
         self.knee_range = (float(knee_range[0]), float(knee_range[1]))
         self.max_misalignment = float(max_misalignment)
         self.strict_passive = bool(strict_passive)
-        self.limit = g.motor_limit
         self.joint_names = JOINT_NAMES
-        self._referee = PinocchioModel(g, g)
+        self._referee = PinocchioModel.from_geometry(g)
         self._q = self._referee.home_configuration()
         self._v = np.zeros(3)  # last motor velocity [rad/s]
         self._setup()
         self.reset()
+
+    @property
+    def max_rate(self) -> float:
+        """Step-rate limit [rad/s] (``limits.rate``)."""
+        return self.limits.rate
+
+    @property
+    def max_accel(self) -> float | None:
+        """Acceleration limit [rad/s^2] or None (``limits.accel``)."""
+        return self.limits.accel
+
+    @property
+    def limit(self) -> float:
+        """Motor position limit [rad] (``limits.position``)."""
+        return self.limits.position
 
     # ----------------------------------------------------------------- backend hooks
     def _setup(self) -> None:  # noqa: B027 - optional hook
@@ -172,19 +249,22 @@ class Solver(abc.ABC):
     @abc.abstractmethod
     def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         """Return a proposed q and iteration count, with motor changes meant to stay in [lo, hi]
-        (the safety layer clips anyway). ``dt = inf`` means: no rate limit (used by solve)."""
+        (the safety layer clamps anyway). ``dt = inf`` means: no rate limit (used by solve)."""
 
     def _project(self, q: np.ndarray) -> np.ndarray:
         """Close the loops for q's motor angles (passive joints only), warm-started from q."""
-        return self._referee._newton(q[MOTOR_Q], q, 1e-13, 20)
+        return self._referee.close_loops(q)
 
     # ---------------------------------------------------------------------- public API
-    def reset(self, motor_angles=None) -> Result:
+    def reset(self, motor_angles: object = None) -> Result:
         """Put the state at ``motor_angles`` [rad] (default home), loops closed, velocity zero."""
         if motor_angles is None:
             m = np.zeros(3)
         else:
-            m = np.asarray(motor_angles, float).reshape(-1)
+            try:
+                m = np.asarray(motor_angles, float).reshape(-1)
+            except (TypeError, ValueError):
+                raise InvalidInputError("motor_angles", motor_angles, "must be 3 finite angles [rad]") from None
             if m.shape != (3,) or not np.isfinite(m).all():
                 raise InvalidInputError("motor_angles", motor_angles, "must be 3 finite angles [rad]")
             if np.any(np.abs(m) > self.limit + 1e-12):
@@ -202,7 +282,7 @@ class Solver(abc.ABC):
     def motor_angles(self) -> np.ndarray:
         return self._q[MOTOR_Q].copy()
 
-    def step(self, target, dt: float) -> Result:
+    def step(self, target: object, dt: float) -> Result:
         """One differential-IK step of ``dt`` [s] towards ``target``.
 
         Never leaves the motor limits and never moves a motor more than ``max_rate * dt`` (nor
@@ -214,14 +294,14 @@ class Solver(abc.ABC):
         lo, hi = self._motor_bounds(dt)
         t0 = time.perf_counter()
         q, iters = self._propose(target, dt, lo, hi)
-        q, limited = self._safety(q, lo, hi, dt)
+        q, limited = self._safety(q, dt)
         elapsed = time.perf_counter() - t0
         self._v = (q[MOTOR_Q] - self._q[MOTOR_Q]) / dt
         self._q = q
         self._on_reset()
         return self._result(target, iters, elapsed, limited)
 
-    def solve(self, target, previous=None) -> Result:
+    def solve(self, target: object, previous: object = None) -> Result:
         """Full IK: iterate from the current state (or ``previous``) to convergence.
 
         Args:
@@ -233,12 +313,11 @@ class Solver(abc.ABC):
             self.reset(previous.motor_angles if isinstance(previous, Result) else previous)
         t0 = time.perf_counter()
         iters = 0
-        limited: tuple[str, ...] = ()
+        limited: tuple[ActiveLimit, ...] = ()
         for _ in range(self.max_iterations):
-            lo = -self.limit - self._q[MOTOR_Q]
-            hi = self.limit - self._q[MOTOR_Q]
+            lo, hi = self._motor_bounds(math.inf)
             q, n = self._propose(target, math.inf, lo, hi)
-            q, limited = self._safety(q, lo, hi, math.inf)
+            q, limited = self._safety(q, math.inf)
             iters += max(1, n)
             moved = float(np.max(np.abs(q - self._q)))
             self._q = q
@@ -250,41 +329,27 @@ class Solver(abc.ABC):
 
     # ------------------------------------------------------------------------ helpers
     def _motor_bounds(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the motor change of this step [rad] (relative to the current angles)."""
         m = self._q[MOTOR_Q]
-        lo = np.maximum(-self.limit - m, -self.max_rate * dt)
-        hi = np.minimum(self.limit - m, self.max_rate * dt)
-        if self.max_accel is not None:
-            alo = np.maximum(lo, (self._v - self.max_accel * dt) * dt)
-            ahi = np.minimum(hi, (self._v + self.max_accel * dt) * dt)
-            ok = alo <= ahi  # position/rate take precedence where the bounds conflict
-            lo = np.where(ok, alo, lo)
-            hi = np.where(ok, ahi, hi)
-        return lo, hi
+        lo, hi = self.limits.bounds(m, dt, self._v)
+        return lo - m, hi - m
 
-    def _safety(self, q: np.ndarray, lo, hi, dt: float) -> tuple[np.ndarray, tuple[str, ...]]:
+    def _safety(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, tuple[ActiveLimit, ...]]:
         q = np.array(q, float)
+        m0 = self._q[MOTOR_Q]
         if not np.isfinite(q).all():
             q = self._q.copy()  # a backend failure never reaches the motors
-        m0 = self._q[MOTOR_Q]
-        d = np.clip(q[MOTOR_Q] - m0, lo, hi)
-        m = m0 + d
-        m = np.where(np.abs(m - self.limit) < SNAP, self.limit, m)
-        m = np.where(np.abs(m + self.limit) < SNAP, -self.limit, m)
-        m = np.clip(m, -self.limit, self.limit)
-        q[MOTOR_Q] = m
+        c = self.limits.clamp(q[MOTOR_Q], m0, dt, self._v)
+        q[MOTOR_Q] = c.angles
         q = self._project(q)
         limited = []
         for n in range(3):
-            if abs(abs(m[n]) - self.limit) <= 1e-12:
-                limited.append(f"motor{n + 1}:position")
-            if math.isfinite(dt) and abs(m[n] - m0[n]) >= self.max_rate * dt * (1 - 1e-9):
-                limited.append(f"motor{n + 1}:rate")
-            elif (
-                self.max_accel is not None
-                and math.isfinite(dt)
-                and abs((m[n] - m0[n]) / dt - self._v[n]) >= self.max_accel * dt * (1 - 1e-9)
-            ):
-                limited.append(f"motor{n + 1}:accel")
+            if c.position[n]:
+                limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
+            if c.rate[n]:
+                limited.append(ActiveLimit(n + 1, LimitKind.RATE))
+            elif c.accel[n]:
+                limited.append(ActiveLimit(n + 1, LimitKind.ACCEL))
         return q, tuple(limited)
 
     def _task_error(self, q: np.ndarray, target: Target) -> np.ndarray:
@@ -292,25 +357,29 @@ class Solver(abc.ABC):
         roll, pitch, _ = euler_zyx(T[:3, :3])
         return np.array([T[2, 3] - self.platform.home_height - target.heave, roll - target.roll, pitch - target.pitch])
 
-    def _result(self, target: Target, iters: int, elapsed: float, limited: tuple[str, ...]) -> Result:
-        q = self._q.copy()
-        pose, res = self._referee.evaluate(q)
-        err = np.array([pose.heave - target.heave, pose.roll - target.roll, pose.pitch - target.pitch])
-        closure = float(np.max(np.abs(res)))
-        warnings = []
+    def _passive_violations(self, q: np.ndarray, pose: Pose) -> list[PassiveViolation]:
+        out = []
         k = q[KNEE_Q]
         mis = self.platform.rod_end_misalignment(q[MOTOR_Q], k, pose.rotation)
         for n in range(3):
             if not self.knee_range[0] <= k[n] <= self.knee_range[1]:
-                if self.strict_passive:
-                    raise PassiveJointError(f"knee{n + 1}", float(k[n]), *self.knee_range)
-                warnings.append(f"knee{n + 1} at {math.degrees(k[n]):.1f} deg outside the allowed range")
-            if mis[n] > self.max_misalignment:
-                if self.strict_passive:
-                    raise PassiveJointError(f"rod_end{n + 1}", float(mis[n]), 0.0, self.max_misalignment)
-                warnings.append(f"rod end {n + 1} misaligned {math.degrees(mis[n]):.1f} deg")
+                out.append(PassiveViolation(f"knee{n + 1}", float(k[n]), *self.knee_range))
+            if not mis[n] <= self.max_misalignment:
+                out.append(PassiveViolation(f"rod_end{n + 1}", float(mis[n]), 0.0, self.max_misalignment))
+        return out
+
+    def _result(self, target: Target, iters: int, elapsed: float, limited: tuple[ActiveLimit, ...]) -> Result:
+        q = self._q.copy()
+        pose, res = self._referee.evaluate(q)
+        err = np.array([pose.heave - target.heave, pose.roll - target.roll, pose.pitch - target.pitch])
+        closure = float(np.max(np.abs(res)))
+        passive = self._passive_violations(q, pose)
+        if passive and self.strict_passive:
+            v = passive[0]
+            raise PassiveJointError(v.joint, v.value, v.lower, v.upper)
+        warnings = [str(v) for v in passive]
         converged = float(np.linalg.norm(err)) <= self.tol
-        if not converged and any(s.endswith(":position") for s in limited):
+        if not converged and any(a.kind == LimitKind.POSITION for a in limited):
             warnings.append("target out of reach: saturated at the motor limits")
         return Result(
             motor_angles=q[MOTOR_Q].copy(),
@@ -323,6 +392,6 @@ class Solver(abc.ABC):
             limited=limited,
             solve_time=elapsed,
             pose=pose,
-            passive_ok=not any(w.startswith(("knee", "rod end")) for w in warnings),
+            passive=tuple(passive),
             warnings=tuple(warnings),
         )

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from p3dof.description import KNEE_Q, MOTOR_Q
+from p3dof.engines.base import joint_configuration
 from p3dof.exceptions import AssemblyError
-from p3dof.kinematics import FKSolution, Target
-from p3dof.model import joint_configuration
+from p3dof.values import FKSolution, Target
 
-from .base import KNEE_Q, MOTOR_Q, Solver
+from .base import Solver
 
 
 class ClosedFormSolver(Solver):

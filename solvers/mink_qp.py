@@ -19,11 +19,12 @@ import math
 
 import numpy as np
 
+from p3dof.description import JOINT_NAMES, MOTOR_JOINTS, MOTOR_Q
+from p3dof.engines.mujoco import MujocoModel
 from p3dof.exceptions import InvalidOptionError, QPError
-from p3dof.kinematics import Target
-from p3dof.model import JOINT_NAMES, MOTOR_JOINTS, MujocoModel, equality_residual, gauss_newton
+from p3dof.values import Target
 
-from .base import MOTOR_Q, Solver
+from .base import Solver
 from .task import task_error, task_jacobian
 
 
@@ -102,13 +103,12 @@ class MinkSolver(Solver):
                 self.name, "qp_solver", list(qpsolvers.available_solvers), f"QP solver {qp!r} not installed for"
             )
         g = self.platform.geometry
-        self.mjm = MujocoModel(g, g)
+        self.mjm = MujocoModel.from_geometry(g)
         model = self.mjm.model
         model.opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
         if tuple(self.mjm.joint_names) != JOINT_NAMES:
             raise RuntimeError("MuJoCo joint order differs from JOINT_NAMES")
         self.cfg = mink.Configuration(model)
-        self._free = np.setdiff1d(np.arange(model.nv), MOTOR_Q)
         TaskCls, AccCls = _make_task_class()
         self.task = TaskCls(model, g.home_height)
         self.closure = mink.EqualityConstraintTask(model, cost=1.0)
@@ -153,7 +153,4 @@ class MinkSolver(Solver):
 
     def _project(self, q: np.ndarray) -> np.ndarray:
         """Close the loops with MuJoCo's efc_pos/efc_J, passive joints only."""
-        model, data = self.cfg.model, self.cfg.data
-        return gauss_newton(
-            lambda q: equality_residual(model, data, q), q, self._free, 1e-13, 20, "MuJoCo (mink)", q[MOTOR_Q]
-        )
+        return self.mjm.close_loops(q)

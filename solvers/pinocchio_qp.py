@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from p3dof.description import MOTOR_Q
 from p3dof.exceptions import QPError
-from p3dof.kinematics import Target
+from p3dof.values import Target
 
-from .base import MOTOR_Q, Solver
+from .base import Solver
 from .task import PinocchioTask
 
 

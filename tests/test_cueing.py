@@ -7,9 +7,10 @@ import pytest
 from hypothesis import example, given, settings
 
 import p3dof
-from p3dof.cueing import G, MotionCueing, TransferFunction, WorkspaceLimiter, load_profile
+from p3dof.cueing import G, MotionCueing, TransferFunction, load_profile
 from p3dof.motor import StepperBank, StepperSettings
 from p3dof.telemetry import TelemetrySample
+from p3dof.workspace import WorkspaceLimiter
 from tests.conftest import targets
 
 PLATFORM = p3dof.Platform()

@@ -11,7 +11,8 @@ import pytest
 
 import p3dof
 from p3dof.description import generate_urdf
-from p3dof.model import DescriptionError, parse_constraints
+from p3dof.engines.constraints import parse_constraints
+from p3dof.exceptions import DescriptionError
 
 ROOT = Path(__file__).resolve().parent.parent
 URDF = ROOT / "robot_description" / "p3dof.urdf"

@@ -13,6 +13,7 @@ import pytest
 from p3dof.driver import Device, DeviceError, ProtocolMismatchError
 from p3dof.driver import protocol as P
 from p3dof.driver.emulator import EmulatedDevice, Emulator, Faults
+from p3dof.limits import MotorLimits
 
 pytest.importorskip("serial")
 
@@ -66,7 +67,7 @@ def test_version_mismatch_is_refused():
 
 
 def test_safety_layer_clamps_limits_and_rate():
-    with Emulator("tcp") as emu, Device(emu.url, max_rate=1.0) as dev:
+    with Emulator("tcp") as emu, Device(emu.url, limits=MotorLimits(rate=1.0)) as dev:
         q = dev.send_setpoint([2.0, -2.0, 0.0])  # way beyond +-45 deg and a huge jump
         assert np.all(np.abs(q) <= math.pi / 4 + 1e-12)
         # even the first setpoint is rate-limited from the position the device reported
@@ -88,7 +89,7 @@ def test_safety_layer_clamps_limits_and_rate():
 
 
 def test_estop_stops_at_once_and_blocks_setpoints():
-    with Emulator("tcp") as emu, Device(emu.url, max_rate=3.0) as dev:
+    with Emulator("tcp") as emu, Device(emu.url, limits=MotorLimits(rate=3.0)) as dev:
         for _ in range(30):
             dev.send_setpoint([0.7, 0.7, 0.7])
             time.sleep(0.01)

@@ -7,24 +7,25 @@ import pytest
 from hypothesis import assume, given, settings
 
 import p3dof
-from p3dof.model import MujocoModel, PinocchioModel
+from p3dof.engines.mujoco import MujocoModel
+from p3dof.engines.pinocchio import PinocchioModel
 from tests.conftest import targets
 
 
 @pytest.fixture(scope="module")
 def pin_model():
-    return PinocchioModel()
+    return PinocchioModel.from_geometry(p3dof.TABLE_I)
 
 
 @pytest.fixture(scope="module")
 def mj_model():
-    return MujocoModel()
+    return MujocoModel.from_geometry(p3dof.TABLE_I)
 
 
 PLATFORM = p3dof.Platform()
 # module-level engines for the hypothesis tests (function-scoped fixtures do not mix with @given)
-_PM = PinocchioModel()
-_MJ = MujocoModel()
+_PM = PinocchioModel.from_geometry(p3dof.TABLE_I)
+_MJ = MujocoModel.from_geometry(p3dof.TABLE_I)
 
 
 def _sol(target):
@@ -119,7 +120,7 @@ def test_mujoco_keeps_dummy_links_and_equalities(mj_model):
 
 def test_other_geometry_builds_consistent_models():
     g = p3dof.PlatformGeometry(R=0.3, r=0.21, l1=0.1, l2=0.26)
-    pm, mm, plat = PinocchioModel(g), MujocoModel(g), p3dof.Platform(g)
+    pm, mm, plat = PinocchioModel.from_geometry(g), MujocoModel.from_geometry(g), p3dof.Platform(g)
     sol = plat.inverse(p3dof.Target(0.01, 0.05, 0.04))
     for eng in (pm, mm):
         pose = eng.plate_pose(eng.assemble(sol.motor_angles))
@@ -130,9 +131,9 @@ def test_other_geometry_builds_consistent_models():
 def test_assembly_error_for_impossible_motors():
     g = p3dof.PlatformGeometry(l2=0.05)
     with pytest.raises(p3dof.AssemblyError):
-        PinocchioModel(g).assemble(np.full(3, math.pi), max_iterations=30)
+        PinocchioModel.from_geometry(g).assemble(np.full(3, math.pi), max_iterations=30)
     with pytest.raises(p3dof.AssemblyError):
-        MujocoModel(g).assemble(np.full(3, math.pi), max_iterations=30)
+        MujocoModel.from_geometry(g).assemble(np.full(3, math.pi), max_iterations=30)
 
 
 def test_missing_frame_lists_frames(pin_model):

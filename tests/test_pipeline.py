@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import p3dof
-from p3dof.pipeline import CsvSink, Pipeline
-from p3dof.telemetry import GameState, TelemetrySample, open_source
+from p3dof.pipeline import Pipeline
+from p3dof.sinks import CsvSink
+from p3dof.telemetry import GameState, ReplaySource, Source, TelemetrySample, open_source
 from p3dof.telemetry.fake_ac import FakeACServer
-from p3dof.telemetry.sources import ReplaySource, Source
 
 LIM = math.pi / 4
 
@@ -28,7 +28,7 @@ def _check_safe(rep, max_rate, dt):
     assert np.all(np.isfinite(rep.commanded)) and np.all(np.abs(rep.commanded) <= LIM)
     steps = np.abs(np.diff(np.vstack([np.zeros(3), rep.commanded]), axis=0))
     assert steps.max() <= max_rate * dt * (1 + 1e-9)
-    assert rep.stats["limit_violations"] == 0 and rep.stats["rate_violations"] == 0
+    assert rep.summary.limit_violations == 0 and rep.summary.rate_violations == 0
 
 
 def test_watchdog_parks_within_its_time():
@@ -42,7 +42,7 @@ def test_watchdog_parks_within_its_time():
     t_home = 2.99 + 0.3 + moved / pipe.max_rate + 0.05
     after = rep.t >= t_home
     assert np.abs(rep.commanded[after]).max() < 1e-12
-    assert rep.stats["watchdog_trips"] == 1
+    assert rep.summary.watchdog_trips == 1
     assert not rep.active[rep.t > 3.3].any()
 
 
@@ -63,8 +63,8 @@ def test_bad_telemetry_never_reaches_the_motors():
     s[80] = TelemetrySample(s[80].t, (0, 0, 0), (float("nan"), 0, 0))
     pipe = Pipeline(ReplaySource(s), rate=100)
     rep = pipe.run_offline(progress=False)
-    assert rep.stats["telemetry"]["rejected"] == {"nonfinite": 3, "time_backwards": 1}
-    assert rep.stats["samples_rejected"] == 4
+    assert rep.summary.telemetry["rejected"] == {"nonfinite": 3, "time_backwards": 1}
+    assert rep.summary.samples_rejected == 4
     _check_safe(rep, pipe.max_rate, pipe.dt)
     assert np.all(np.isfinite(rep.target)) and np.all(np.isfinite(rep.desired))
 
@@ -89,7 +89,7 @@ class _Interrupting(Source):
 def test_ctrl_c_parks_before_returning():
     pipe = Pipeline(_Interrupting(60), rate=200)
     rep = pipe.run_realtime(duration=None, park_timeout=5.0)
-    assert rep.stats["interrupted"] is True
+    assert rep.summary.interrupted is True
     assert np.abs(rep.desired).max() > 0.01  # it had moved
     np.testing.assert_allclose(pipe.commanded, 0.0, atol=1e-12)
     np.testing.assert_allclose(pipe.actual, 0.0, atol=1e-3)
@@ -98,8 +98,8 @@ def test_ctrl_c_parks_before_returning():
 def test_realtime_short_run():
     pipe = Pipeline(open_source("sample"), rate=200)
     rep = pipe.run_realtime(duration=0.5)
-    assert rep.stats["samples"] >= 50 and rep.stats["active_samples"] > 0
-    assert rep.stats["interrupted"] is False
+    assert rep.summary.samples >= 50 and rep.summary.active_samples > 0
+    assert rep.summary.interrupted is False
     _check_safe(rep, pipe.max_rate, pipe.dt)
 
 
@@ -115,7 +115,7 @@ def test_csv_sink(tmp_path):
 def test_solver_choice(solver):
     pipe = Pipeline(ReplaySource(_corner(1.0)), solver=solver, rate=100)
     rep = pipe.run_offline(progress=False)
-    assert rep.stats["solver"] == solver
+    assert rep.summary.solver == solver
     _check_safe(rep, pipe.max_rate, pipe.dt)
 
 

@@ -7,7 +7,8 @@ import pytest
 
 import p3dof
 from p3dof import reference
-from p3dof.model import MujocoModel, PinocchioModel
+from p3dof.engines.mujoco import MujocoModel
+from p3dof.engines.pinocchio import PinocchioModel
 
 POSES = reference.load()
 PLATFORM = p3dof.Platform()
@@ -51,7 +52,7 @@ def test_closed_form_ik_reproduces(ref):
 
 @pytest.mark.parametrize("engine", [PinocchioModel, MujocoModel], ids=["pinocchio", "mujoco"])
 def test_engines_reproduce(engine):
-    eng = engine()
+    eng = engine.from_geometry(p3dof.TABLE_I)
     for ref in POSES:
         q = eng.assemble(ref.motor_angles)
         np.testing.assert_allclose(_pose_vec(eng.plate_pose(q)), _pose_vec(ref.pose), atol=TOL, err_msg=ref.name)

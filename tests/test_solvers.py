@@ -10,7 +10,7 @@ from hypothesis import assume, given, settings
 
 import p3dof
 import solvers
-from solvers.base import MOTOR_Q
+from p3dof.description import MOTOR_Q
 from tests.conftest import targets
 
 NAMES = solvers.available()
@@ -130,7 +130,7 @@ def test_fast_trajectory_respects_limits_every_step(name):
         assert np.all(np.abs(r.motor_angles - prev) <= rate * dt * (1 + 1e-12) + 1e-15), (i, r.motor_angles - prev)
         assert r.closure_residual < 1e-9, (i, r.closure_residual)
         prev = r.motor_angles
-        saturated += any(x.endswith((":rate", ":position")) for x in r.limited)
+        saturated += any(a.kind in (solvers.LimitKind.RATE, solvers.LimitKind.POSITION) for a in r.limited)
     assert saturated > 100  # the trajectory really pushed against the limits
 
 
@@ -138,7 +138,8 @@ def test_fast_trajectory_respects_limits_every_step(name):
 def test_rate_limit_is_reported(name):
     s = solver(name)
     r = s.step(p3dof.Target(heave=0.05), 0.01)
-    assert {"motor1:rate", "motor2:rate", "motor3:rate"} <= set(r.limited)
+    assert r.limited_kinds(solvers.LimitKind.RATE) == (1, 2, 3)
+    assert {"motor1:rate", "motor2:rate", "motor3:rate"} <= {str(a) for a in r.limited}
     np.testing.assert_allclose(np.abs(r.motor_angles), s.max_rate * 0.01, rtol=1e-9)
 
 
@@ -149,7 +150,7 @@ def test_unreachable_saturates_exactly_at_limits(name, heave):
     r = s.solve(p3dof.Target(heave=heave))
     assert not r.converged
     np.testing.assert_array_equal(r.motor_angles, np.full(3, math.copysign(LIM, heave)))
-    assert set(r.limited) == {"motor1:position", "motor2:position", "motor3:position"}
+    assert set(r.limited) == {solvers.ActiveLimit(n, solvers.LimitKind.POSITION) for n in (1, 2, 3)}
     assert any("out of reach" in w for w in r.warnings)
     assert r.closure_residual < 1e-9
     s.reset()
@@ -283,7 +284,7 @@ def test_result_motor_indices():
 def test_reduced_jacobian_inverts_the_closed_form_motor_jacobian(target):
     """Two independent Jacobians: Pinocchio's analytic one reduced over the closures, and central
     differences of the paper's closed form."""
-    from solvers.base import PASSIVE_Q
+    from p3dof.description import PASSIVE_Q
     from solvers.task import reduced_task_jacobian
 
     try:

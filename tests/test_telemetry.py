@@ -12,25 +12,26 @@ from p3dof.telemetry import (
     GameState,
     TelemetryError,
     TelemetrySample,
+    forza,
     open_source,
+    outsim,
     read_recording,
     synthetic,
     write_recording,
 )
-from p3dof.telemetry import decoders as d
+from p3dof.telemetry import assetto_corsa as ac
 from p3dof.telemetry.fake_ac import FakeACServer
-from p3dof.telemetry.sources import SAMPLE_PATH, ReplaySource
-
-G = d.G
+from p3dof.telemetry.replay import SAMPLE_PATH, ReplaySource
+from p3dof.telemetry.sample import AxisSigns, G
 
 
 def test_struct_sizes_match_documented_layouts():
-    assert struct.calcsize("<iii") == d.AC_CLIENT.size == 12
-    assert d.AC_HANDSHAKE_RESPONSE.size == 408
-    assert d.AC_CARINFO.size == 328
-    assert d.AC_PHYSICS.size == 580  # through localVelocity
-    assert d.FORZA_SLED.size == 232
-    assert d.OUTSIM.size == 64
+    assert struct.calcsize("<iii") == ac.AC_CLIENT.size == 12
+    assert ac.AC_HANDSHAKE_RESPONSE.size == 408
+    assert ac.AC_CARINFO.size == 328
+    assert ac.AC_PHYSICS.size == 580  # through localVelocity
+    assert forza.FORZA_SLED.size == 232
+    assert outsim.OUTSIM.size == 64
 
 
 def _carinfo_by_offsets(speed=20.0, vert=0.1, horiz=0.2, front=0.3, in_pit=False, ident=b"a", size=328):
@@ -46,17 +47,17 @@ def _carinfo_by_offsets(speed=20.0, vert=0.1, horiz=0.2, front=0.3, in_pit=False
 
 
 def test_decode_ac_carinfo_fields():
-    s = d.decode_ac_carinfo(_carinfo_by_offsets(), 1.5)
+    s = ac.decode_ac_carinfo(_carinfo_by_offsets(), 1.5)
     assert s.t == 1.5 and s.speed == pytest.approx(20.0)
     assert s.accel == pytest.approx((0.3 * G, 0.2 * G, 0.1 * G), rel=1e-6)
     assert s.state == GameState.DRIVING
-    assert d.decode_ac_carinfo(_carinfo_by_offsets(in_pit=True), 0).state == GameState.IN_PIT
+    assert ac.decode_ac_carinfo(_carinfo_by_offsets(in_pit=True), 0).state == GameState.IN_PIT
     # the encoder used by the fake server agrees with the offsets
-    assert d.encode_ac_carinfo(20.0, (0.1, 0.2, 0.3))[28:40] == _carinfo_by_offsets()[28:40]
+    assert ac.encode_ac_carinfo(20.0, (0.1, 0.2, 0.3))[28:40] == _carinfo_by_offsets()[28:40]
 
 
 def test_axis_signs_setting():
-    s = d.decode_ac_carinfo(_carinfo_by_offsets(), 0, d.AxisSigns(longitudinal=-1, lateral=-1))
+    s = ac.decode_ac_carinfo(_carinfo_by_offsets(), 0, AxisSigns(longitudinal=-1, lateral=-1))
     assert s.accel[0] == pytest.approx(-0.3 * G, rel=1e-6) and s.accel[1] == pytest.approx(-0.2 * G, rel=1e-6)
 
 
@@ -71,15 +72,15 @@ def test_axis_signs_setting():
 )
 def test_ac_carinfo_rejections(pkt, reason):
     with pytest.raises(TelemetryError) as ei:
-        d.decode_ac_carinfo(pkt, 0)
+        ac.decode_ac_carinfo(pkt, 0)
     assert ei.value.reason == reason
 
 
 def test_ac_handshake_round_trip():
-    h = d.decode_ac_handshake(d.encode_ac_handshake("car", "me", "monza", "gp"))
+    h = ac.decode_ac_handshake(ac.encode_ac_handshake("car", "me", "monza", "gp"))
     assert h == {"car": "car", "driver": "me", "identifier": 4242, "version": 1, "track": "monza", "config": "gp"}
     with pytest.raises(TelemetryError):
-        d.decode_ac_handshake(b"x" * 10)
+        ac.decode_ac_handshake(b"x" * 10)
 
 
 def test_decode_ac_physics_from_raw_page():
@@ -88,13 +89,13 @@ def test_decode_ac_physics_from_raw_page():
     struct.pack_into("<3f", page, 44, 0.5, 1.0, -0.8)  # accG: lateral(right), vertical, longitudinal
     struct.pack_into("<3f", page, 208, 1.0, 0.05, 0.02)  # heading, pitch, roll
     struct.pack_into("<3f", page, 296, 0.1, 0.2, 0.3)  # localAngularVel
-    s = d.decode_ac_physics(bytes(page), 2.0, status=2)
+    s = ac.decode_ac_physics(bytes(page), 2.0, status=2)
     assert s.speed == pytest.approx(20.0)
     assert s.accel == pytest.approx((-0.8 * G, -0.5 * G, 1.0 * G), rel=1e-6)
     assert s.orientation[0] == pytest.approx(0.02) and s.state == GameState.DRIVING
-    assert d.decode_ac_physics(bytes(page), 0, status=3).state == GameState.PAUSED
+    assert ac.decode_ac_physics(bytes(page), 0, status=3).state == GameState.PAUSED
     with pytest.raises(TelemetryError, match="580"):
-        d.decode_ac_physics(bytes(100), 0)
+        ac.decode_ac_physics(bytes(100), 0)
 
 
 def test_ac_shm_off_windows_is_a_clear_error():
@@ -109,26 +110,26 @@ def test_ac_shm_off_windows_is_a_clear_error():
 
 @pytest.mark.parametrize("size", [232, 311, 324])
 def test_decode_forza_axes(size):
-    pkt = d.encode_forza(1500, accel_xyz=(1.0, 2.0, 3.0), velocity_xyz=(0, 0, 30), ypr=(0.1, 0.2, 0.3), size=size)
+    pkt = forza.encode_forza(1500, accel_xyz=(1.0, 2.0, 3.0), velocity_xyz=(0, 0, 30), ypr=(0.1, 0.2, 0.3), size=size)
     assert len(pkt) == size
-    s = d.decode_forza(pkt)
+    s = forza.decode_forza(pkt)
     assert s.t == 1.5 and s.speed == pytest.approx(30)
     assert s.accel == pytest.approx((3.0, -1.0, 2.0))  # x = Z fwd, y = -X (right), z = Y up
     assert s.orientation == pytest.approx((0.3, 0.2, 0.1))
-    assert d.decode_forza(d.encode_forza(race_on=False)).state == GameState.PAUSED
+    assert forza.decode_forza(forza.encode_forza(race_on=False)).state == GameState.PAUSED
     with pytest.raises(TelemetryError, match="232, 311 or 324"):
-        d.decode_forza(pkt[:200])
+        forza.decode_forza(pkt[:200])
 
 
 def test_decode_outsim_rotates_into_car_axes():
     # heading 0: the car faces north (+y world); world accel north = car forward
-    s = d.decode_outsim(d.encode_outsim(2000, accel=(0.0, 2.0, 1.0), vel=(0, 10, 0)))
+    s = outsim.decode_outsim(outsim.encode_outsim(2000, accel=(0.0, 2.0, 1.0), vel=(0, 10, 0)))
     assert s.t == 2.0 and s.accel == pytest.approx((2.0, 0.0, 1.0), abs=1e-6) and s.speed == pytest.approx(10)
     # heading +90 deg (turned left, facing west): world accel west (-x) = car forward
-    s = d.decode_outsim(d.encode_outsim(0, hpr=(math.pi / 2, 0, 0), accel=(-3.0, 0.0, 0.0), with_id=True))
+    s = outsim.decode_outsim(outsim.encode_outsim(0, hpr=(math.pi / 2, 0, 0), accel=(-3.0, 0.0, 0.0), with_id=True))
     assert s.accel == pytest.approx((3.0, 0.0, 0.0), abs=1e-6)
     with pytest.raises(TelemetryError):
-        d.decode_outsim(b"\0" * 63)
+        outsim.decode_outsim(b"\0" * 63)
 
 
 def test_recording_round_trip_and_rejections(tmp_path):
@@ -159,7 +160,7 @@ def test_recording_missing_column_named(tmp_path):
 
 
 def test_unknown_scheme_lists_supported():
-    with pytest.raises(ValueError, match="supported: sample, file://"):
+    with pytest.raises(ValueError, match=r"available: .*ac-udp.*file.*forza.*outsim.*sample"):
         open_source("udp://x")
 
 
@@ -185,7 +186,7 @@ def test_forza_listener_over_real_udp():
     try:
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for i in range(5):
-            tx.sendto(d.encode_forza(1000 + 10 * i, accel_xyz=(0, 0, 2.0)), ("127.0.0.1", src.port))
+            tx.sendto(forza.encode_forza(1000 + 10 * i, accel_xyz=(0, 0, 2.0)), ("127.0.0.1", src.port))
         tx.sendto(b"short", ("127.0.0.1", src.port))
         tx.close()
         got = []
@@ -216,8 +217,8 @@ def test_ac_udp_handshake_subscribe_dismiss_with_fake_server():
         got = _collect(src, 60)
         src.close()
         time.sleep(0.1)
-        assert srv.ops[:2] == [d.AC_HANDSHAKE, d.AC_SUBSCRIBE_UPDATE]
-        assert srv.ops[-1] == d.AC_DISMISS
+        assert srv.ops[:2] == [ac.AC_HANDSHAKE, ac.AC_SUBSCRIBE_UPDATE]
+        assert srv.ops[-1] == ac.AC_DISMISS
     assert src.session["track"] == "test track"
     assert len(got) >= 60
     assert src.stats.rejected["bad_size"] >= 5 and src.stats.rejected["nonfinite"] >= 2

@@ -58,4 +58,4 @@ def test_motor_rates_at_home():
     J = p.motor_jacobian(p3dof.Target())
     np.testing.assert_allclose(J[:, 0], J[0, 0], rtol=1e-6)
     assert abs(J[0, 1]) < 1e-6 and J[1, 1] > 0 > J[2, 1]
-    assert r["heave_100mm_s"] == pytest.approx(math.degrees(0.1 * J[0, 0]), rel=1e-9)
+    assert r.heave_100mm_s == pytest.approx(math.degrees(0.1 * J[0, 0]), rel=1e-9)

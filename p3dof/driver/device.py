@@ -21,15 +21,26 @@ import math
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..exceptions import P3dofError
+from ..limits import MotorLimits
+from ..sinks import Sink
 from . import protocol as P
 
 log = logging.getLogger("p3dof.driver")
 
-__all__ = ["Device", "DeviceError", "DeviceSink", "DeviceStats", "DeviceTimeout", "ProtocolMismatchError"]
+__all__ = [
+    "Device",
+    "DeviceError",
+    "DeviceReport",
+    "DeviceSink",
+    "DeviceStats",
+    "DeviceTimeout",
+    "ProtocolMismatchError",
+]
 
 
 class DeviceError(P3dofError):
@@ -46,12 +57,14 @@ class ProtocolMismatchError(DeviceError):
         )
 
 
-class DeviceTimeout(DeviceError):
-    pass
+class DeviceTimeout(DeviceError, TimeoutError):
+    """The device did not answer in time (also a ``TimeoutError``)."""
 
 
 @dataclass
 class DeviceStats:
+    """Host-side counters of one :class:`Device`."""
+
     frames_sent: int = 0
     setpoints_sent: int = 0
     superseded: int = 0
@@ -61,6 +74,40 @@ class DeviceStats:
     reconnects: int = 0
     write_errors: int = 0
     dropped_offline: int = 0
+
+
+@dataclass
+class DeviceReport:
+    """What the host knows of the device: its own counters, the device's STATUS, the handshake.
+
+    Attributes:
+        host: Host-side counters.
+        firmware: Firmware version ``"major.minor.patch"`` (None before the handshake).
+        protocol: Protocol version the device speaks.
+        positions_deg: Latest reported shaft angles [deg].
+        flags: Names of the device flags set.
+        device_accepted, device_rejected, device_lost, device_crc_errors, device_framing_errors:
+            The device's own counters (None before the first STATUS).
+    """
+
+    host: DeviceStats
+    firmware: str | None = None
+    protocol: int | None = None
+    positions_deg: list[float] | None = None
+    flags: list[str] | None = None
+    device_accepted: int | None = None
+    device_rejected: int | None = None
+    device_lost: int | None = None
+    device_crc_errors: int | None = None
+    device_framing_errors: int | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """Flat plain data (host counters first) for JSON."""
+        d: dict[str, Any] = {**self.host.__dict__}
+        for k, v in self.__dict__.items():
+            if k != "host" and v is not None:
+                d["device_flags" if k == "flags" else k] = v
+        return d
 
 
 def _is_real_serial(url: str) -> bool:
@@ -74,8 +121,8 @@ class Device:
         url: pyserial URL: ``/dev/ttyACM0``, ``COM3``, ``/dev/pts/5`` (emulator), ``socket://127.0.0.1:5555``.
         baudrate: Serial speed (ignored by sockets and ptys).
         config: Device configuration sent after the handshake.
-        motor_limit: Safety clamp [rad] (default 45 deg), also sent as the device soft limit.
-        max_rate: Safety rate clamp [rad/s].
+        limits: The safety clamp (:class:`p3dof.limits.MotorLimits`: position [rad], also sent as
+            the device soft limit, and rate [rad/s]); default the paper's motors (+-45 deg, 180 deg/s).
         reset_wait: Seconds to wait after opening for the UNO's bootloader (default 2.0 on real
             serial ports, 0 otherwise).
         dtr: Set False to open without asserting DTR (no auto-reset on many Arduinos).
@@ -90,8 +137,7 @@ class Device:
         *,
         baudrate: int = 115200,
         config: P.Config | None = None,
-        motor_limit: float = math.pi / 4,
-        max_rate: float = math.pi,
+        limits: MotorLimits | None = None,
         reset_wait: float | None = None,
         dtr: bool | None = None,
         timeout: float = 1.0,
@@ -101,11 +147,10 @@ class Device:
     ) -> None:
         self.url = url
         self.baudrate = baudrate
-        self.motor_limit = motor_limit
-        self.max_rate = max_rate
+        self.limits = limits if limits is not None else MotorLimits()
         self.cfg = config or P.Config()
         step = self.step_angle_for(self.cfg)
-        lim_steps = math.floor(motor_limit / step + 1e-9)
+        lim_steps = math.floor(self.limits.position / step + 1e-9)
         self.cfg = P.Config(
             self.cfg.steps_per_rev,
             self.cfg.microsteps,
@@ -127,7 +172,7 @@ class Device:
         self._port = None
         self._seq = 0
         self._wlock = threading.Lock()
-        self._slot = None  # newest pending setpoint (steps)
+        self._slot: tuple[int, int, int] | None = None  # newest pending setpoint (steps)
         self._sending = False  # the writer holds a setpoint it has not written yet
         self._slot_cv = threading.Condition()
         self._last_sp: np.ndarray | None = None  # last setpoint [rad] that passed the safety layer
@@ -342,7 +387,7 @@ class Device:
             try:
                 if steps is not None:
                     if self._connected.is_set() and not self.estopped:
-                        self._send(P.MsgType.SETPOINT, P.SETPOINT.pack(*steps))
+                        self._send(P.MsgType.SETPOINT, P.pack_setpoint(steps))
                         self.stats.setpoints_sent += 1
                     else:
                         self.stats.dropped_offline += 1  # link down or e-stop: counted, not sent
@@ -366,24 +411,37 @@ class Device:
         return False
 
     # -------------------------------------------------------------------- motion
-    def safe(self, angles) -> np.ndarray:
-        """The safety layer: clamp to +-limit and to max_rate since the previous setpoint [rad]."""
-        a = np.asarray(angles, float).reshape(-1)
+    @property
+    def motor_limit(self) -> float:
+        """Position clamp [rad]."""
+        return self.limits.position
+
+    @property
+    def max_rate(self) -> float:
+        """Rate clamp [rad/s]."""
+        return self.limits.rate
+
+    def safe(self, angles: object) -> np.ndarray:
+        """The safety layer (:meth:`MotorLimits.clamp`): +-limit and the rate limit over the time
+        since the previous setpoint (counted in 0.1 ms .. 100 ms) [rad]."""
+        try:
+            a = np.asarray(angles, float).reshape(-1)
+        except (TypeError, ValueError):
+            raise DeviceError(f"setpoint must be 3 finite angles [rad], got {angles!r}") from None
         if a.shape != (3,) or not np.isfinite(a).all():
             raise DeviceError(f"setpoint must be 3 finite angles [rad], got {angles!r}")
-        c = np.clip(a, -self.motor_limit, self.motor_limit)
-        if np.any(c != a):
-            self.stats.clamped_limit += 1
         now = time.monotonic()
-        if self._last_sp is not None:
-            dt = min(max(now - self._last_sp_t, 1e-4), 0.1)
-            step = self.max_rate * dt
-            r = np.clip(c, self._last_sp - step, self._last_sp + step)
-            if np.any(r != c):
-                self.stats.clamped_rate += 1
-            c = r
-        self._last_sp, self._last_sp_t = c, now
-        return c
+        if self._last_sp is None:
+            c = self.limits.clamp(a)
+        else:
+            c = self.limits.clamp(a, self._last_sp, min(max(now - self._last_sp_t, 1e-4), 0.1))
+        inside = np.clip(a, -self.limits.position, self.limits.position)
+        if np.any(inside != a):
+            self.stats.clamped_limit += 1
+        if np.any(c.angles != inside):
+            self.stats.clamped_rate += 1
+        self._last_sp, self._last_sp_t = c.angles, now
+        return c.angles
 
     def send_setpoint(self, angles) -> np.ndarray:
         """Queue motor angles [rad] (non-blocking; the newest wins). Returns what was queued."""
@@ -457,41 +515,64 @@ class Device:
     def wait_connected(self, timeout: float) -> bool:
         return self._connected.wait(timeout)
 
-    def report(self) -> dict:
+    def move_to(self, angles: object, timeout: float = 10.0, poll: float = 0.01) -> bool:
+        """Stream setpoints towards ``angles`` [rad] within the rate limit until the shafts are
+        exactly on the (quantised) goal; True if reached within ``timeout`` [s].
+
+        Angles beyond the position limit are clamped (see :attr:`limits`)."""
+        goal = self.limits.clamp(np.asarray(angles, float)).angles
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            sent = self.send_setpoint(goal)
+            time.sleep(poll)
+            st = self.status
+            if (
+                np.allclose(sent, goal, atol=self.step_angle / 2)
+                and st is not None
+                and np.allclose(np.array(st.positions) * self.step_angle, sent, atol=1e-9)
+            ):
+                return True
+        return False
+
+    def report(self) -> DeviceReport:
+        """Host counters, the latest STATUS and the handshake as a :class:`DeviceReport`."""
         s = self.status
-        d = {**self.stats.__dict__}
+        rep = DeviceReport(host=DeviceStats(**self.stats.__dict__))
         if s is not None:
-            d.update(
-                device_accepted=s.accepted,
-                device_rejected=s.rejected,
-                device_lost=s.lost,
-                device_crc_errors=s.crc_errors,
-                device_framing_errors=s.framing_errors,
-                device_flags=[f.name for f in P.Flags if s.flags & f],
-                positions_deg=[math.degrees(x) for x in self.positions],
-            )
+            rep.device_accepted = s.accepted
+            rep.device_rejected = s.rejected
+            rep.device_lost = s.lost
+            rep.device_crc_errors = s.crc_errors
+            rep.device_framing_errors = s.framing_errors
+            rep.flags = [f.name or "" for f in P.Flags if s.flags & f]
+            pos = self.positions
+            rep.positions_deg = [] if pos is None else [math.degrees(x) for x in pos]
         if self.hello is not None:
-            d["firmware"] = ".".join(map(str, self.hello.firmware))
-            d["protocol"] = self.hello.protocol
-        return d
+            rep.firmware = ".".join(map(str, self.hello.firmware))
+            rep.protocol = self.hello.protocol
+        return rep
 
 
-class DeviceSink:
-    """Pipeline sink that streams to a :class:`Device` and reports its measured positions."""
+class DeviceSink(Sink):
+    """Pipeline sink that streams to a :class:`Device` (with the run's limits) and reports its
+    measured positions."""
 
     name = "device"
 
-    def __init__(self, url: str, **kw) -> None:
+    def __init__(self, url: str, **kw: Any) -> None:
+        super().__init__()
         self.url = url
         self.kw = kw
         self.device: Device | None = None
 
-    def open(self) -> None:
-        self.device = Device(self.url, **self.kw)
+    def open(self, limits: MotorLimits) -> None:
+        super().open(limits)
+        self.device = Device(self.url, limits=limits, **self.kw)
         self.device.open()
         self.name = f"device {self.url}"
 
-    def write(self, t, commanded, dt):
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
+        assert self.device is not None, "DeviceSink.write before open"
         self.device.send_setpoint(commanded)
         return self.device.positions
 
@@ -499,5 +580,5 @@ class DeviceSink:
         if self.device is not None:
             self.device.close()
 
-    def stats(self) -> dict:
-        return self.device.report() if self.device else {}
+    def stats(self) -> dict[str, Any]:
+        return self.device.report().as_dict() if self.device else {}

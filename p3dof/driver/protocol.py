@@ -177,11 +177,24 @@ def _unpack(st: struct.Struct, payload: bytes, what: str):
     return st.unpack(payload)
 
 
-def encode_setpoint(seq: int, steps) -> bytes:
-    s = [int(x) for x in steps]
+def pack_setpoint(steps: object) -> bytes:
+    """SETPOINT payload: three int16 microstep counts.
+
+    Raises:
+        ProtocolError: Not three integers in the int16 range.
+    """
+    try:
+        s = [int(x) for x in steps]  # type: ignore[attr-defined]
+    except (TypeError, ValueError, OverflowError):
+        raise ProtocolError(f"setpoint must be 3 int16 step counts, got {steps!r}") from None
     if len(s) != 3 or not all(-32768 <= x <= 32767 for x in s):
         raise ProtocolError(f"setpoint must be 3 int16 step counts, got {steps!r}")
-    return encode_frame(MsgType.SETPOINT, seq, SETPOINT.pack(*s))
+    return SETPOINT.pack(*s)
+
+
+def encode_setpoint(seq: int, steps: object) -> bytes:
+    """A whole SETPOINT frame."""
+    return encode_frame(MsgType.SETPOINT, seq, pack_setpoint(steps))
 
 
 def decode_setpoint(payload: bytes) -> tuple[int, int, int]:

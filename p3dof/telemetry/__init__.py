@@ -1,17 +1,62 @@
-"""Game telemetry: one sample type in SI / ISO 8855 car axes, decoders, and sources by URL."""
+"""Game telemetry: one sample type in SI / ISO 8855 car axes, one module per game family, and one
+registry of URL schemes (:data:`SOURCES`) that :func:`open_source` uses.
 
+=========================  =====================================================================
+``sample``                 the bundled 50 s synthetic driving session (replay)
+``file://PATH``            replay of a recording (CSV, optionally .gz; see ``docs/telemetry.md``)
+``ac-udp://HOST:9996``     Assetto Corsa remote telemetry (UDP client: handshake, subscribe, dismiss)
+``ac-shm://``              Assetto Corsa shared memory (Windows only)
+``forza://[HOST]:PORT``    Forza Data Out listener (Sled / Dash / FH4-5), default port 5300
+``outsim://[HOST]:PORT``   LFS / BeamNG OutSim listener, default port 4123
+=========================  =====================================================================
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..registry import Registry
+from .base import Source, SourceStats
+from .replay import SAMPLE_PATH, ReplaySource, read_recording, record, write_recording
 from .sample import CSV_COLUMNS, GameState, TelemetryError, TelemetrySample, validate
-from .sources import ReplaySource, Source, open_source, read_recording, write_recording
 
 __all__ = [
     "CSV_COLUMNS",
+    "SAMPLE_PATH",
+    "SOURCES",
     "GameState",
     "ReplaySource",
     "Source",
+    "SourceStats",
     "TelemetryError",
     "TelemetrySample",
     "open_source",
     "read_recording",
+    "record",
+    "scheme_of",
     "validate",
     "write_recording",
 ]
+
+SOURCES: Registry[type[Source]] = Registry("telemetry source")
+SOURCES.add("sample", "p3dof.telemetry.replay:ReplaySource", help="the bundled 50 s synthetic session")
+SOURCES.add("file", "p3dof.telemetry.replay:ReplaySource", help="file://PATH: a recording (.csv, .csv.gz)")
+SOURCES.add("ac-udp", "p3dof.telemetry.assetto_corsa:ACUdpSource", help="ac-udp://HOST:9996 Assetto Corsa UDP")
+SOURCES.add("ac-shm", "p3dof.telemetry.assetto_corsa:ACSharedMemorySource", help="ac-shm:// Assetto Corsa (Windows)")
+SOURCES.add("forza", "p3dof.telemetry.forza:ForzaSource", help="forza://[HOST]:5300 Forza Data Out")
+SOURCES.add("outsim", "p3dof.telemetry.outsim:OutSimSource", help="outsim://[HOST]:4123 LFS / BeamNG OutSim")
+
+
+def scheme_of(url: str) -> str:
+    """The registry name of a source URL: ``"sample"`` or the part before ``://``."""
+    return url if "://" not in url else url.split("://", 1)[0]
+
+
+def open_source(url: str, **kw: Any) -> Source:
+    """Create a source from its URL (see the module docstring). The source is not opened yet.
+
+    Raises:
+        UnknownNameError: Unknown scheme (a ValueError; the message lists the supported ones).
+        TelemetryError: A recording that is missing or lacks a column.
+    """
+    return SOURCES.get(scheme_of(url)).from_url(url, **kw)

@@ -14,10 +14,9 @@ import struct
 import threading
 import time
 
-from . import decoders as dec
-from .sources import SAMPLE_PATH, read_recording
-
-G = dec.G
+from . import assetto_corsa as dec
+from .replay import SAMPLE_PATH, read_recording
+from .sample import G
 
 
 class FakeACServer:

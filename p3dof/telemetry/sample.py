@@ -8,7 +8,19 @@ from dataclasses import dataclass
 
 from ..exceptions import P3dofError
 
-__all__ = ["CSV_COLUMNS", "GameState", "TelemetryError", "TelemetrySample", "validate"]
+__all__ = [
+    "CSV_COLUMNS",
+    "DEFAULT_SIGNS",
+    "AxisSigns",
+    "G",
+    "GameState",
+    "TelemetryError",
+    "TelemetrySample",
+    "validate",
+]
+
+G = 9.80665
+"""Standard gravity [m/s^2] (telemetry often comes in g)."""
 
 
 class TelemetryError(P3dofError):
@@ -17,6 +29,19 @@ class TelemetryError(P3dofError):
     def __init__(self, reason: str, detail: str = "") -> None:
         self.reason = reason
         super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+@dataclass(frozen=True)
+class AxisSigns:
+    """Sign of each source axis when mapped onto ISO car axes (a setting: the games' docs are
+    silent or contradictory). Default +1: see ``docs/telemetry.md`` for the reasoning."""
+
+    longitudinal: float = 1.0
+    lateral: float = 1.0
+    vertical: float = 1.0
+
+
+DEFAULT_SIGNS = AxisSigns()
 
 
 class GameState(enum.IntEnum):

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .replay import SAMPLE_PATH, write_recording
 from .sample import GameState, TelemetrySample
-from .sources import SAMPLE_PATH, write_recording
 
 # (time [s], target speed [m/s], curvature [1/m]) knots of the lap
 _KNOTS = [

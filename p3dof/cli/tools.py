@@ -1,0 +1,52 @@
+"""Tool commands: ``scene`` (meshcat reference-pose gallery) and ``reference-poses``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from ._common import emit
+
+
+def cmd_scene(args: argparse.Namespace) -> int:
+    from .. import scene
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    vis, rows = scene.reference_scene()
+    try:
+        html = out / "reference_poses.html"
+        html.write_text(vis.static_html())
+    finally:
+        scene.close(vis)
+    res: dict[str, Any] = {"html": str(html), "poses": rows, "max_dC_m": max(r["max_dC_m"] for r in rows)}
+    if args.screenshot:
+        res["png"] = str(scene.screenshot(html, out / "reference_poses.png"))
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        print("reference poses: p3dof closed form (links) vs MuJoCo-assembled reference (red C_n spheres)")
+        for r in rows:
+            print(f"  {r['name']:<26} max |C_n(p3dof) - C_n(reference)| = {r['max_dC_m']:.2e} m")
+        print(f"  wrote {html}" + (f" and {res['png']}" if "png" in res else ""))
+    return 0
+
+
+def cmd_reference_poses(args: argparse.Namespace) -> int:
+    from .. import reference
+
+    return emit(reference.dump(reference.generate()), args.out)
+
+
+def add_parsers(sub: Any) -> None:
+    p = sub.add_parser("scene", help="meshcat scene of the reference poses vs p3dof's solution (HTML, PNG)")
+    p.add_argument("--out", default="scene-out", metavar="DIR", help="output folder (default scene-out)")
+    p.add_argument("--screenshot", action="store_true", help="also render a PNG with headless Chromium")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("reference-poses", help="regenerate the MuJoCo-assembled reference poses (Table I)")
+    p.add_argument("--out", metavar="FILE", help="output YAML (default: stdout)")
+    p.set_defaults(func=cmd_reference_poses)

@@ -1,0 +1,104 @@
+"""Where motor commands go: the :class:`Sink` interface and its registry.
+
+A sink is opened with the run's :class:`~p3dof.limits.MotorLimits` (so a hardware sink applies the
+same limits as the pipeline in its own, independent safety layer), receives one command per control
+tick and returns the actual motor angles if it knows them.
+
+========================  ==========================================================
+``simulated``             the stepper model (:mod:`p3dof.motor`) standing in for the rig
+``csv``                   commands written to a CSV file
+``device``                a p3dof motor controller over serial (:class:`p3dof.driver.DeviceSink`)
+========================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import abc
+import csv
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from .limits import MotorLimits
+from .motor import StepperBank, StepperSettings
+from .registry import Registry
+
+__all__ = ["SINKS", "CsvSink", "SimulatedMotors", "Sink", "create_sink"]
+
+
+class Sink(abc.ABC):
+    """Base of every sink. ``write`` returns the actual angles [rad] if the sink knows them."""
+
+    name = "sink"
+
+    def __init__(self) -> None:
+        self.limits: MotorLimits | None = None
+
+    def open(self, limits: MotorLimits) -> None:
+        """Start; ``limits`` are the run's motor limits (kept in ``self.limits``)."""
+        self.limits = limits
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Stop (a hardware sink parks first)."""
+
+    @abc.abstractmethod
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
+        """Send the command for session time ``t`` [s] (``dt`` [s] since the previous one)."""
+
+    def stats(self) -> dict[str, Any]:
+        """Counters for the run summary (empty by default)."""
+        return {}
+
+
+class SimulatedMotors(Sink):
+    """The stepper model (:mod:`p3dof.motor`) standing in for the hardware."""
+
+    name = "simulated"
+
+    def __init__(self, settings: StepperSettings | None = None) -> None:
+        super().__init__()
+        self.settings = settings or StepperSettings()
+        self.bank = StepperBank(self.settings)
+
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray:
+        return self.bank.update(commanded, dt)
+
+
+class CsvSink(Sink):
+    """Writes ``t_s, motor1_rad, motor2_rad, motor3_rad`` rows to a file (full float64 precision)."""
+
+    name = "csv"
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self._f: IO[str] | None = None
+        self._w: Any = None
+
+    def open(self, limits: MotorLimits) -> None:
+        super().open(limits)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "w", newline="")  # noqa: SIM115 - closed in close()
+        self._w = csv.writer(self._f)
+        self._w.writerow(["t_s", "motor1_rad", "motor2_rad", "motor3_rad"])
+
+    def close(self) -> None:
+        if self._f:
+            self._f.close()
+            self._f = None
+
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> None:
+        self._w.writerow([repr(float(t)), *(repr(float(x)) for x in commanded)])
+        return None
+
+
+SINKS: Registry[type[Sink]] = Registry("sink")
+SINKS.add("simulated", "p3dof.sinks:SimulatedMotors", help="stepper model (no hardware)")
+SINKS.add("csv", "p3dof.sinks:CsvSink", help="commands to a CSV file")
+SINKS.add("device", "p3dof.driver.device:DeviceSink", ("serial",), "p3dof controller over serial/pyserial URL")
+
+
+def create_sink(name: str, *args: Any, **kwargs: Any) -> Sink:
+    """Instantiate a sink by registry name (``SINKS.available()`` lists them)."""
+    return SINKS.get(name)(*args, **kwargs)

@@ -1,0 +1,316 @@
+"""Assetto Corsa: remote telemetry over UDP (``ac-udp://``) and shared memory (``ac-shm://``).
+
+Layouts: ``docs/telemetry.md`` (from ``shared/reference/telemetry-and-hardware.md``): the UDP
+handshake (``<iii``), its 408-byte response and the 328-byte ``RTCarInfo``; the shared-memory physics
+page ``SPageFilePhysics`` and the graphics page status. All little-endian; sizes are asserted with
+``struct.calcsize`` in the tests.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import struct
+import sys
+import time
+from typing import Any
+
+from .base import Source, host_port, log
+from .sample import DEFAULT_SIGNS, AxisSigns, G, GameState, TelemetryError, TelemetrySample
+
+__all__ = [
+    "AC_PORT",
+    "ACSharedMemorySource",
+    "ACUdpSource",
+    "decode_ac_carinfo",
+    "decode_ac_handshake",
+    "decode_ac_physics",
+    "encode_ac_carinfo",
+    "encode_ac_handshake",
+]
+
+# ------------------------------------------------------------------ Assetto Corsa UDP
+AC_PORT = 9996
+AC_HANDSHAKE, AC_SUBSCRIBE_UPDATE, AC_SUBSCRIBE_SPOT, AC_DISMISS = 0, 1, 2, 3
+AC_CLIENT = struct.Struct("<iii")  # identifier, version, operationId
+AC_HANDSHAKE_RESPONSE = struct.Struct("<100s100sii100s100s")  # 408 bytes
+# RTCarInfo, 328 bytes
+AC_CARINFO = struct.Struct("<c3xi3f6?2x3f4i5fif" + "56f" + "2f3f")
+
+
+def ac_client_packet(operation: int, identifier: int = 1, version: int = 1) -> bytes:
+    return AC_CLIENT.pack(identifier, version, operation)
+
+
+def _utf16(b: bytes) -> str:
+    s = b.decode("utf-16-le", errors="replace")
+    return s.split("%")[0].split("\x00")[0]
+
+
+def decode_ac_handshake(data: bytes) -> dict:
+    """Handshake response (408 bytes) -> car, driver, identifier, version, track, config."""
+    if len(data) != AC_HANDSHAKE_RESPONSE.size:
+        raise TelemetryError("bad_size", f"AC handshake response is {len(data)} bytes, expected 408")
+    car, driver, ident, ver, track, cfg = AC_HANDSHAKE_RESPONSE.unpack(data)
+    return {
+        "car": _utf16(car),
+        "driver": _utf16(driver),
+        "identifier": ident,
+        "version": ver,
+        "track": _utf16(track),
+        "config": _utf16(cfg),
+    }
+
+
+def decode_ac_carinfo(data: bytes, t: float, signs: AxisSigns = DEFAULT_SIGNS) -> TelemetrySample:
+    """RTCarInfo (328 bytes) -> sample. ``t`` is the receive time [s] (the packet has lap times
+    only). AC's UDP stream has no angular velocity or orientation: those are zero."""
+    if len(data) != AC_CARINFO.size:
+        raise TelemetryError("bad_size", f"RTCarInfo is {len(data)} bytes, expected {AC_CARINFO.size}")
+    v = AC_CARINFO.unpack(data)
+    if v[0] != b"a":
+        raise TelemetryError("bad_identifier", f"RTCarInfo identifier {v[0]!r}, expected b'a'")
+    if v[1] != AC_CARINFO.size:
+        raise TelemetryError("bad_size", f"RTCarInfo size field {v[1]}, expected {AC_CARINFO.size}")
+    speed_ms = v[4]
+    in_pit = v[9]
+    acc_vert, acc_horiz, acc_front = v[11], v[12], v[13]
+    return TelemetrySample(
+        t=t,
+        accel=(signs.longitudinal * acc_front * G, signs.lateral * acc_horiz * G, signs.vertical * acc_vert * G),
+        speed=speed_ms,
+        state=GameState.IN_PIT if in_pit else GameState.DRIVING,
+    )
+
+
+def encode_ac_carinfo(
+    speed_ms: float = 0.0,
+    acc_g=(0.0, 0.0, 0.0),
+    in_pit: bool = False,
+    identifier: bytes = b"a",
+    size: int | None = None,
+) -> bytes:
+    """Build an RTCarInfo packet (for tests and the fake server). ``acc_g`` = (vertical,
+    horizontal, frontal) in g, in AC's field order."""
+    vals = [identifier, AC_CARINFO.size if size is None else size, speed_ms * 3.6, speed_ms * 2.23694, speed_ms]
+    vals += [False, False, False, False, bool(in_pit), False]
+    vals += list(acc_g)
+    vals += [0, 0, 0, 0]
+    vals += [0.0] * 5 + [2, 0.3] + [0.0] * 56 + [0.0, 0.0] + [0.0] * 3
+    return AC_CARINFO.pack(*vals)
+
+
+def encode_ac_handshake(car="p3dof car", driver="p3dof", track="test track", config="") -> bytes:
+    def f(s):
+        return s.encode("utf-16-le").ljust(100, b"\x00")[:100]
+
+    return AC_HANDSHAKE_RESPONSE.pack(f(car), f(driver), 4242, 1, f(track), f(config))
+
+
+# ------------------------------------------------------------ Assetto Corsa shared memory
+AC_PHYSICS = struct.Struct("<i3f2i2f3f3f" + "36f" + "2f3ff5f2if" + "40x" + "3f" + "260x" + "3f")
+AC_PHYSICS_FIELDS = {
+    "packetId": 0,
+    "speedKmh": 28,
+    "velocity": 32,
+    "accG": 44,
+    "heading": 208,
+    "pitch": 212,
+    "roll": 216,
+    "localAngularVel": 296,
+    "localVelocity": 568,
+}
+AC_GRAPHICS = struct.Struct("<ii")  # packetId, status
+AC_STATUS = {
+    0: GameState.MENU,
+    1: GameState.PAUSED,
+    2: GameState.DRIVING,
+    3: GameState.PAUSED,
+}  # OFF, REPLAY, LIVE, PAUSE
+
+
+def decode_ac_physics(page: bytes, t: float, status: int = 2, signs: AxisSigns = DEFAULT_SIGNS) -> TelemetrySample:
+    """Physics page (first 580 bytes) -> sample. ``status`` comes from the graphics page (AC_LIVE = 2).
+
+    accG is in g, ordered (lateral, vertical, longitudinal) in AC's car frame (x right, y up, z
+    forward); localAngularVel likewise (pitch, yaw, roll rates). Mapped onto ISO axes with the
+    configurable ``signs``. AC's pitch/roll are mapped to the platform signs (nose down, right
+    side down positive) with the same setting.
+    """
+    if len(page) < AC_PHYSICS.size:
+        raise TelemetryError("bad_size", f"AC physics page is {len(page)} bytes, need >= {AC_PHYSICS.size}")
+    off = AC_PHYSICS_FIELDS
+    gx, gy, gz = struct.unpack_from("<3f", page, off["accG"])
+    wx, wy, wz = struct.unpack_from("<3f", page, off["localAngularVel"])
+    heading, pitch, roll = struct.unpack_from("<3f", page, off["heading"])
+    (speed_kmh,) = struct.unpack_from("<f", page, off["speedKmh"])
+    s = signs
+    return TelemetrySample(
+        t=t,
+        accel=(s.longitudinal * gz * G, -s.lateral * gx * G, s.vertical * gy * G),
+        angular_velocity=(s.longitudinal * wz, -s.lateral * wx, s.vertical * wy),
+        orientation=(roll, -pitch, heading),
+        speed=speed_kmh / 3.6,
+        state=AC_STATUS.get(int(status), GameState.MENU),
+    )
+
+
+# ----------------------------------------------------------------- Assetto Corsa UDP
+class ACUdpSource(Source):
+    """Assetto Corsa remote telemetry client.
+
+    Sends HANDSHAKE, waits for the 408-byte response, sends SUBSCRIBE_UPDATE and then receives one
+    RTCarInfo per physics step. If nothing arrives for ``timeout`` [s] it handshakes again (with
+    backoff up to ``max_backoff``). ``close()`` sends DISMISS.
+    """
+
+    def __init__(
+        self,
+        host: str,
+        port: int = AC_PORT,
+        timeout: float = 2.0,
+        max_backoff: float = 5.0,
+        signs: AxisSigns | None = None,
+        url: str = "",
+    ) -> None:
+        super().__init__()
+        self.addr = (host, port or AC_PORT)
+        self.url = url or f"ac-udp://{host}:{port}"
+        self.timeout = timeout
+        self.max_backoff = max_backoff
+        self.signs = signs if signs is not None else AxisSigns()
+        self.sock: socket.socket | None = None
+        self.session: dict | None = None
+        self.handshakes = 0
+        self._last_rx = 0.0
+        self._next_try = 0.0
+        self._backoff = 0.5
+        self._t0 = time.monotonic()
+
+    @classmethod
+    def from_url(cls, url: str, **kw: Any) -> ACUdpSource:
+        from urllib.parse import urlparse
+
+        host, port = host_port(urlparse(url).netloc, AC_PORT)
+        if not host:
+            raise ValueError("ac-udp:// needs the game's host, e.g. ac-udp://127.0.0.1:9996")
+        return cls(host, port, url=url, **kw)
+
+    def open(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self._t0 = time.monotonic()
+        self._handshake(wait=min(self.timeout, 1.0))
+
+    def _handshake(self, wait: float) -> bool:
+        assert self.sock is not None
+        self.handshakes += 1
+        self.sock.sendto(ac_client_packet(AC_HANDSHAKE), self.addr)
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            try:
+                data, _ = self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                time.sleep(0.005)
+                continue
+            except ConnectionRefusedError:
+                break
+            if len(data) == AC_HANDSHAKE_RESPONSE.size:
+                try:
+                    self.session = decode_ac_handshake(data)
+                except TelemetryError as e:
+                    self._reject(e.reason, str(e))
+                    continue
+                self.sock.sendto(ac_client_packet(AC_SUBSCRIBE_UPDATE), self.addr)
+                self._last_rx = time.monotonic()
+                self._backoff = 0.5
+                log.info("%s: connected to %s", self.url, self.session)
+                return True
+        return False
+
+    def close(self) -> None:
+        if self.sock is not None:
+            with contextlib.suppress(OSError):
+                self.sock.sendto(ac_client_packet(AC_DISMISS), self.addr)
+            self.sock.close()
+            self.sock = None
+
+    def poll(self, now: float) -> list[TelemetrySample]:
+        if self.sock is None:
+            self.open()
+        out = []
+        mono = time.monotonic()
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                break
+            self._last_rx = time.monotonic()
+            if len(data) == AC_HANDSHAKE_RESPONSE.size:
+                continue  # a late handshake answer
+            try:
+                s = decode_ac_carinfo(data, self._last_rx - self._t0, self.signs)
+            except TelemetryError as e:
+                self.stats.received += 1
+                self._reject(e.reason, str(e))
+                continue
+            s = self._accept(s)
+            if s is not None:
+                out.append(s)
+        if mono - self._last_rx > self.timeout and mono >= self._next_try:
+            log.warning("%s: no data for %.1f s, handshaking again", self.url, mono - self._last_rx)
+            if not self._handshake(wait=0.0):
+                self._next_try = mono + self._backoff
+                self._backoff = min(self.max_backoff, self._backoff * 2)
+        return out
+
+
+class ACSharedMemorySource(Source):
+    """Assetto Corsa shared memory (``Local\\acpmf_physics`` and ``Local\\acpmf_graphics``)."""
+
+    url = "ac-shm://"
+
+    @classmethod
+    def from_url(cls, url: str, **kw: Any) -> ACSharedMemorySource:
+        return cls()
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._phys = self._graph = None
+        self._last_packet = None
+        self._t0 = time.monotonic()
+
+    def open(self) -> None:
+        if sys.platform != "win32":
+            raise TelemetryError(
+                "unsupported_platform",
+                "ac-shm:// reads Windows named shared memory and works only on Windows next to the game; "
+                "elsewhere use ac-udp://HOST:9996",
+            )
+        import mmap  # pragma: no cover - Windows only
+
+        self._phys = mmap.mmap(-1, 2048, tagname="Local\\acpmf_physics")  # pragma: no cover
+        self._graph = mmap.mmap(-1, 2048, tagname="Local\\acpmf_graphics")  # pragma: no cover
+
+    def close(self) -> None:
+        for m in (self._phys, self._graph):
+            if m is not None:  # pragma: no cover
+                m.close()
+        self._phys = self._graph = None
+
+    def poll(self, now: float) -> list[TelemetrySample]:  # pragma: no cover - Windows only
+        if self._phys is None:
+            self.open()
+        page = bytes(self._phys[: AC_PHYSICS.size])
+        packet = int.from_bytes(page[:4], "little", signed=True)
+        if packet == self._last_packet:
+            return []
+        self._last_packet = packet
+        status = int.from_bytes(bytes(self._graph[4:8]), "little", signed=True)
+        try:
+            s = decode_ac_physics(page, time.monotonic() - self._t0, status)
+        except TelemetryError as e:
+            self._reject(e.reason, str(e))
+            return []
+        s = self._accept(s)
+        return [s] if s else []

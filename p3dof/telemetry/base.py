@@ -1,0 +1,169 @@
+"""The telemetry source interface: polling, validation and counting around a backend's samples.
+
+A source is polled: ``poll(now)`` returns the samples that arrived (live) or are due at session
+time ``now`` [s] (replay). Malformed packets and invalid samples are rejected and counted in
+``stats.rejected`` by reason; nothing non-finite is returned.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+from .sample import TelemetryError, TelemetrySample, validate
+
+log = logging.getLogger("p3dof.telemetry")
+
+__all__ = ["Source", "SourceStats", "UdpListener", "host_port"]
+
+
+@dataclass
+class SourceStats:
+    received: int = 0
+    accepted: int = 0
+    rejected: Counter = field(default_factory=Counter)
+    restarts: int = 0
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+    def as_dict(self) -> dict:
+        return {
+            "received": self.received,
+            "accepted": self.accepted,
+            "rejected": dict(self.rejected),
+            "restarts": self.restarts,
+        }
+
+
+class Source:
+    """Base class: validation and counting around a backend's raw samples.
+
+    Subclasses implement :meth:`poll` and :meth:`from_url` (the registry in :mod:`p3dof.telemetry`
+    creates sources by URL scheme).
+    """
+
+    url: str = ""
+    replay: bool = False
+    duration: float = 0.0
+    exhausted: bool = False
+
+    @classmethod
+    def from_url(cls, url: str, **kw: Any) -> Source:
+        """Create the source for ``url`` (not opened yet)."""
+        raise NotImplementedError
+
+    def __init__(self) -> None:
+        self.stats = SourceStats()
+        self._last_t: float | None = None
+
+    def __enter__(self) -> Source:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def open(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def poll(self, now: float) -> list[TelemetrySample]:
+        raise NotImplementedError
+
+    def _reject(self, reason: str, detail: str = "") -> None:
+        self.stats.rejected[reason] += 1
+        n = self.stats.rejected[reason]
+        if n <= 3 or n % 1000 == 0:
+            log.warning("%s: rejected sample (%s) %s [%d so far]", self.url, reason, detail, n)
+
+    def _accept(self, s: TelemetrySample, restart_gap: float | None = None) -> TelemetrySample | None:
+        self.stats.received += 1
+        if restart_gap is not None and self._last_t is not None and self._last_t - s.t > restart_gap:
+            log.info("%s: source clock jumped back %.3f s: new session", self.url, self._last_t - s.t)
+            self.stats.restarts += 1
+            self._last_t = None
+        try:
+            validate(s, self._last_t)
+        except TelemetryError as e:
+            self._reject(e.reason, str(e))
+            return None
+        self._last_t = s.t
+        self.stats.accepted += 1
+        return s
+
+
+class UdpListener(Source):
+    """A source that binds a UDP port and decodes each datagram (``decode`` per game)."""
+
+    default_port = 0
+
+    def __init__(self, host: str, port: int, url: str) -> None:
+        super().__init__()
+        self.host = host or "0.0.0.0"
+        self.port = port or self.default_port
+        self.url = url
+        self.sock: socket.socket | None = None
+        self._t0 = time.monotonic()
+
+    def open(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((self.host, self.port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+
+    def close(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+            self.sock = None
+
+    @classmethod
+    def from_url(cls, url: str, **kw: Any) -> Source:
+        from urllib.parse import urlparse
+
+        host, port = host_port(urlparse(url).netloc, cls.default_port)
+        return cls(host, port, url)
+
+    def decode(self, data: bytes) -> TelemetrySample:
+        raise NotImplementedError
+
+    def poll(self, now: float) -> list[TelemetrySample]:
+        if self.sock is None:
+            self.open()
+        out = []
+        while True:
+            try:
+                data = self.sock.recv(2048)
+            except (BlockingIOError, InterruptedError):
+                break
+            try:
+                s = self.decode(data)
+            except TelemetryError as e:
+                self.stats.received += 1
+                self._reject(e.reason, str(e))
+                continue
+            s = self._accept(s, restart_gap=1.0)
+            if s is not None:
+                out.append(s)
+        return out
+
+
+def host_port(netloc: str, default: int) -> tuple[str, int]:
+    """(host, port) of a URL's ``HOST:PORT`` part; ``default`` when the port is omitted.
+
+    Raises:
+        ValueError: A port that is not a number.
+    """
+    host, _, port = netloc.rpartition(":") if ":" in netloc else (netloc, "", "")
+    try:
+        return host, int(port) if port else default
+    except ValueError:
+        raise ValueError(f"bad port in {netloc!r}") from None
