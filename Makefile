@@ -3,8 +3,10 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+SRC    := p3dof solvers tests benchmarks examples
 
-.PHONY: demo test test-slow lint bench notebooks-strip firmware clean
+.PHONY: demo test test-slow lint typecheck docs notebooks bench notebooks-strip firmware clean \
+        ik workspace scene emulate
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -15,23 +17,49 @@ $(STAMP): pyproject.toml
 ## demo: set up and run the main job on the bundled defaults (50 s session -> plots in demo-out/)
 demo: $(STAMP)
 	$(VENV)/bin/p3dof demo --out demo-out
+	@echo "p3dof is installed in $(VENV): run '. $(VENV)/bin/activate' to put 'p3dof' on your PATH"
 
-## test: set up, lint, and run the test suite (slow suites excluded)
+## test: set up, lint, type-check, build the docs, and run the test suite (slow suites excluded)
 test: $(STAMP)
-	$(VENV)/bin/ruff check p3dof solvers tests benchmarks examples
+	$(VENV)/bin/ruff check $(SRC)
+	$(VENV)/bin/mypy
+	$(VENV)/bin/sphinx-build -E -q -W --keep-going -b html docs docs/_build/html
 	$(PY) -m pytest -m "not slow" -q
 
+## test-slow: the long suites (fresh-venv install of the wheel with all dependencies, soak runs)
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check p3dof solvers tests benchmarks examples
-	$(VENV)/bin/ruff format --check p3dof solvers tests benchmarks examples
+	$(VENV)/bin/ruff check $(SRC)
+	$(VENV)/bin/ruff format --check $(SRC)
+	$(VENV)/bin/mypy
+
+typecheck: $(STAMP)
+	$(VENV)/bin/mypy
+
+## docs: the API reference (autodoc) and the pages in docs/, warnings are errors -> docs/_build/html
+docs: $(STAMP)
+	$(VENV)/bin/sphinx-build -E -W --keep-going -b html docs docs/_build/html
+
+## notebooks: execute the notebooks to HTML in docs/_build/notebooks (nothing else is written)
+notebooks: $(STAMP)
+	$(VENV)/bin/jupyter nbconvert --to html --execute --output-dir docs/_build/notebooks notebooks/*.ipynb
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_kinematics.py
 	$(PY) benchmarks/bench_models.py
 	$(PY) -m solvers.benchmark
+
+# common commands without activating the venv
+ik: $(STAMP)
+	$(VENV)/bin/p3dof ik $(ARGS)
+workspace: $(STAMP)
+	$(VENV)/bin/p3dof workspace --out ws $(ARGS)
+scene: $(STAMP)
+	$(VENV)/bin/p3dof scene --out scene-out --screenshot $(ARGS)
+emulate: $(STAMP)
+	$(VENV)/bin/p3dof emulate $(ARGS)
 
 firmware:
 	$(MAKE) -C firmware
@@ -41,4 +69,4 @@ notebooks-strip: $(STAMP)
 	$(PY) notebooks/strip_outputs.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build dist *.egg-info docs/_build

@@ -1,3 +1,5 @@
+"""``python -m p3dof``: the command line."""
+
 import sys
 
 from .cli import main

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .exceptions import InvalidInputError
 from .telemetry.sample import TelemetrySample
@@ -57,12 +58,14 @@ class TransferFunction:
         b, a: Polynomial coefficients in s, highest power first (len(b) <= len(a)).
     """
 
-    def __init__(self, b, a) -> None:
+    def __init__(self, b: ArrayLike, a: ArrayLike) -> None:
         self.b = np.atleast_1d(np.asarray(b, float))
         self.a = np.atleast_1d(np.asarray(a, float))
         self.n = len(self.a) - 1
         self.b = np.r_[np.zeros(self.n + 1 - len(self.b)), self.b]
-        self._dt = None
+        self._dt: float | None = None
+        self._bd: list[float] = []
+        self._ad: list[float] = []
         self.reset()
 
     def reset(self) -> None:
@@ -241,7 +244,7 @@ class MotionCueing:
         heave = h.gain * self.heave_tf(max(-lim, min(lim, az)), dt) * (-1 if h.invert else 1)
         max_tilt = math.radians(t.max_tilt_deg)
 
-        def tilt(a):
+        def tilt(a: float) -> float:
             return math.asin(max(-1.0, min(1.0, a / G)))
 
         # braking (ax < 0) lowers the nose (+pitch); left turn (ay > 0) lowers the right side (+roll)

@@ -14,7 +14,7 @@ Rods 2 and 3 are closed onto the plate by point constraints between ``rod{n}_tip
       <successor link="plate_c2"/>
     </constraint>
 
-which stock parsers ignore and :mod:`p3dof.model` reads. All lengths in metres.
+which stock parsers ignore and :mod:`p3dof.engines.constraints` reads. All lengths in metres.
 
 Joint frames: the motor joint sits at A_n with rpy (0, 0, azimuth_n): its x axis points radially
 outwards, y along the leg-plane normal, z up. Motor and knee joints turn about +y, so the crank
@@ -26,7 +26,10 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +47,7 @@ __all__ = [
     "PASSIVE_JOINTS",
     "PASSIVE_Q",
     "SEAT_HEIGHT",
+    "URDF_PATH",
     "LinkMaterials",
     "generate_urdf",
 ]
@@ -71,6 +75,9 @@ MOTOR_Q = _indices(MOTOR_JOINTS)
 KNEE_Q = _indices(KNEE_JOINTS)
 BALL_Q = _indices(BALL_JOINTS)
 PASSIVE_Q = _indices(PASSIVE_JOINTS)
+
+URDF_PATH = Path(__file__).resolve().parent / "data" / "p3dof.urdf"
+"""The Table I URDF as installed with the package (``robot_description/p3dof.urdf`` is the same file)."""
 
 SEAT_HEIGHT = 0.10
 """Height of the ``seat`` frame (seat pan) above the plate centre [m]."""
@@ -100,7 +107,7 @@ def _vec(*v: float) -> str:
     return " ".join(_fmt(x) for x in v)
 
 
-def _origin(parent: ET.Element, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> None:
+def _origin(parent: ET.Element, xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
     ET.SubElement(parent, "origin", xyz=_vec(*xyz), rpy=_vec(*rpy))
 
 
@@ -108,24 +115,42 @@ def _box_inertia(m: float, a: float, b: float, c: float) -> tuple[float, float, 
     return (m * (b * b + c * c) / 12.0, m * (a * a + c * c) / 12.0, m * (a * a + b * b) / 12.0)
 
 
-def _inertial(link: ET.Element, mass: float, com, diag) -> None:
+def _inertial(link: ET.Element, mass: float, com: Sequence[float], diag: Sequence[float]) -> None:
     inr = ET.SubElement(link, "inertial")
     _origin(inr, com)
     ET.SubElement(inr, "mass", value=_fmt(mass))
     ET.SubElement(inr, "inertia", ixx=_fmt(diag[0]), iyy=_fmt(diag[1]), izz=_fmt(diag[2]), ixy="0", ixz="0", iyz="0")
 
 
-def _shape(link: ET.Element, kind: str, geom: dict, xyz=(0, 0, 0), rpy=(0, 0, 0), material: str | None = None):
+def _shape(
+    link: ET.Element,
+    kind: str,
+    geom: dict[str, Any],
+    xyz: Sequence[float] = (0, 0, 0),
+    rpy: Sequence[float] = (0, 0, 0),
+    material: str | None = None,
+) -> None:
     for tag in ("visual", "collision"):
         el = ET.SubElement(link, tag)
         _origin(el, xyz, rpy)
         g = ET.SubElement(el, "geometry")
-        ET.SubElement(g, kind, **{k: (_vec(*v) if isinstance(v, tuple) else _fmt(v)) for k, v in geom.items()})
+        attrs: dict[str, str] = {k: (_vec(*v) if isinstance(v, tuple) else _fmt(v)) for k, v in geom.items()}
+        ET.SubElement(g, kind, attrs)
         if tag == "visual" and material:
             ET.SubElement(el, "material", name=material)
 
 
-def _joint(robot, name, jtype, parent, child, xyz=(0, 0, 0), rpy=(0, 0, 0), axis=None, limit=None):
+def _joint(
+    robot: ET.Element,
+    name: str,
+    jtype: str,
+    parent: str,
+    child: str,
+    xyz: Sequence[float] = (0, 0, 0),
+    rpy: Sequence[float] = (0, 0, 0),
+    axis: Sequence[float] | None = None,
+    limit: dict[str, float] | None = None,
+) -> ET.Element:
     j = ET.SubElement(robot, "joint", name=name, type=jtype)
     _origin(j, xyz, rpy)
     ET.SubElement(j, "parent", link=parent)
@@ -133,7 +158,7 @@ def _joint(robot, name, jtype, parent, child, xyz=(0, 0, 0), rpy=(0, 0, 0), axis
     if axis is not None:
         ET.SubElement(j, "axis", xyz=_vec(*axis))
     if limit is not None:
-        ET.SubElement(j, "limit", **{k: _fmt(v) for k, v in limit.items()})
+        ET.SubElement(j, "limit", {k: _fmt(v) for k, v in limit.items()})
     return j
 
 

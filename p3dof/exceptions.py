@@ -34,7 +34,7 @@ class UnreachableError(P3dofError):
         leg: Leg index, 1-based as in the paper (1 = front motor).
         reason: ``"rod"`` (the crank/rod pair cannot span the distance to C_n) or
             ``"motor_limit"`` (it can, but only beyond the motor limit of eq. 14).
-        value: For ``"rod"``: the required reach ratio |K|/D (> 1 means out of reach);
+        value: For ``"rod"``: the required reach ratio ``|K|/D`` (> 1 means out of reach);
             for ``"motor_limit"``: the required motor angle [rad].
         limit: For ``"rod"``: 1.0; for ``"motor_limit"``: the motor limit [rad].
         target: The requested target, if known.
@@ -74,7 +74,9 @@ class AssemblyError(P3dofError):
         iterations: Newton iterations performed.
     """
 
-    def __init__(self, message: str, motor_angles=None, residual: float = float("nan"), iterations: int = 0):
+    def __init__(
+        self, message: str, motor_angles: object = None, residual: float = float("nan"), iterations: int = 0
+    ) -> None:
         self.motor_angles = motor_angles
         self.residual = residual
         self.iterations = iterations

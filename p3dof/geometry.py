@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -109,11 +110,11 @@ class PlatformGeometry:
         a = np.asarray(self.azimuths)
         return np.stack([self.r * np.cos(a), self.r * np.sin(a), np.zeros(3)], axis=1)
 
-    def with_(self, **changes) -> PlatformGeometry:
+    def with_(self, **changes: Any) -> PlatformGeometry:
         """Copy with some parameters changed (validated again)."""
         return replace(self, **changes)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """Parameters as a plain dict (SI units)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 

@@ -19,8 +19,10 @@ Closed form (the paper's "recursive method", solved exactly instead of numerical
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .exceptions import AssemblyError, UnreachableError
 from .geometry import TABLE_I, PlatformGeometry
@@ -29,13 +31,16 @@ from .values import finite_vector as _finite_vec
 
 __all__ = ["LIMIT_TOLERANCE", "Platform"]
 
+Previous = IKSolution | FKSolution | ArrayLike | None
+"""What ``previous`` may be: a solution, motor angles (3,) [rad], or None."""
+
 _TWO_PI = 2.0 * math.pi
 
 LIMIT_TOLERANCE = 1e-9
 """Motor angles within this much beyond the limit [rad] count as at the limit (rounding)."""
 
 
-def _wrap(a):
+def _wrap(a: ArrayLike) -> np.ndarray:
     """Wrap angles to (-pi, pi]."""
     return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), _TWO_PI)
 
@@ -75,12 +80,12 @@ class Platform:
         return f"Platform(R={g.R}, r={g.r}, l1={g.l1}, l2={g.l2})"
 
     # ------------------------------------------------------------------ closed form core
-    def _solve(self, heave, roll, pitch):
+    def _solve(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> dict[str, np.ndarray]:
         """Vectorised closed form; returns a dict of arrays for N poses, both branches."""
         with np.errstate(invalid="ignore"):
             return self._solve_unchecked(heave, roll, pitch)
 
-    def _plate_batch(self, heave, roll, pitch):
+    def _plate_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> tuple[np.ndarray, ...]:
         """Step 1 of the closed form, vectorised: parasitic x, y, yaw and the C_n, (N,) and (N, 3)."""
         heave, roll, pitch = np.broadcast_arrays(
             *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (heave, roll, pitch))
@@ -105,7 +110,9 @@ class Platform:
         z = heave + self.home_height
         return x, y, z, yaw, x[:, None] + Qx, y[:, None] + Qy, z[:, None] + qz
 
-    def _legs_batch(self, Cx, Cy, Cz, branches: int = 2):
+    def _legs_batch(
+        self, Cx: np.ndarray, Cy: np.ndarray, Cz: np.ndarray, branches: int = 2
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step 2, vectorised: reach ratio (N, 3) and motor angles (branches, N, 3), unwrapped;
         branch 0 is the home branch."""
         g = self.geometry
@@ -117,7 +124,7 @@ class Platform:
         t1 = np.stack([gamma - acos, gamma + acos][:branches])
         return ratio, t1, din
 
-    def _solve_unchecked(self, heave, roll, pitch):
+    def _solve_unchecked(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> dict[str, np.ndarray]:
         g = self.geometry
         x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
         ratio, t1, din = self._legs_batch(Cx, Cy, Cz)
@@ -134,7 +141,9 @@ class Platform:
         }
 
     # --------------------------------------------------------------------------- inverse
-    def inverse(self, target: Target, previous=None, *, saturate: bool = False) -> IKSolution:
+    def inverse(
+        self, target: Target | tuple[float, float, float], previous: Previous = None, *, saturate: bool = False
+    ) -> IKSolution:
         """Closed-form inverse kinematics (the paper's recursive method).
 
         Args:
@@ -161,14 +170,14 @@ class Platform:
                 raise
         return self._saturate(target, prev_t1, prev_t2)
 
-    def _previous(self, previous):
+    def _previous(self, previous: Previous) -> tuple[np.ndarray | None, np.ndarray | None]:
         if previous is None:
             return None, None
         if isinstance(previous, (IKSolution, FKSolution)):
             return np.asarray(previous.motor_angles, float), np.asarray(previous.knee_angles, float)
         return _finite_vec("previous", previous), None
 
-    def _solve_scalar(self, heave: float, roll: float, pitch: float):
+    def _solve_scalar(self, heave: float, roll: float, pitch: float) -> tuple[Any, ...]:
         """The closed form of :meth:`_solve` for one pose in plain floats (~5x faster than numpy
         for a single pose; same operations, so the same results to rounding)."""
         g = self.geometry
@@ -199,7 +208,10 @@ class Platform:
         x *= -2.0 / 3.0
         y *= -2.0 / 3.0
         z = heave + self.home_height
-        C, ratio, t1, t2 = [], [], ([], []), ([], [])
+        C: list[tuple[float, float, float]] = []
+        ratio: list[float] = []
+        t1: tuple[list[float], list[float]] = ([], [])
+        t2: tuple[list[float], list[float]] = ([], [])
         for n in range(3):
             Qx, Qy, qz = Q[n]
             ux, uy = self._uxy[n]
@@ -218,7 +230,14 @@ class Platform:
                 t1[b].append(_wrap_scalar(a1))
         return x, y, z, yaw, C, ratio, np.array(t1), np.array(t2)
 
-    def _inverse_exact(self, target: Target, prev_t1, prev_t2, requested: Target, saturated=False) -> IKSolution:
+    def _inverse_exact(
+        self,
+        target: Target,
+        prev_t1: np.ndarray | None,
+        prev_t2: np.ndarray | None,
+        requested: Target,
+        saturated: bool = False,
+    ) -> IKSolution:
         x, y, z, yaw, C, ratio, t1, t2 = self._solve_scalar(target.heave, target.roll, target.pitch)
         for n in range(3):
             if not abs(ratio[n]) <= 1.0:
@@ -239,17 +258,25 @@ class Platform:
                 raise UnreachableError(n + 1, "motor_limit", float(m[n]), lim, target)
         m = np.clip(m, -lim, lim)  # rounding within LIMIT_TOLERANCE never leaves the limit
         pose = Pose(x=x, y=y, z=z, roll=target.roll, pitch=target.pitch, yaw=yaw, heave=target.heave)
-        branches = tuple("home" if 0.0 < kk < math.pi else "alt" for kk in k)
+        b = ["home" if 0.0 < kk < math.pi else "alt" for kk in k]
+        branches = (b[0], b[1], b[2])
         return IKSolution(m, k.copy(), pose, np.array(C), branches, target, requested, saturated)
 
-    def _reachable(self, target: Target, prev_t1, prev_t2) -> bool:
+    def _reachable(self, target: Target, prev_t1: np.ndarray | None, prev_t2: np.ndarray | None) -> bool:
         try:
             self._inverse_exact(target, prev_t1, prev_t2, target)
         except UnreachableError:
             return False
         return True
 
-    def _saturate(self, target: Target, prev_t1, prev_t2, coarse: int = 32, tol: float = 1e-10) -> IKSolution:
+    def _saturate(
+        self,
+        target: Target,
+        prev_t1: np.ndarray | None,
+        prev_t2: np.ndarray | None,
+        coarse: int = 32,
+        tol: float = 1e-10,
+    ) -> IKSolution:
         home = Target()
         if not self._reachable(home, prev_t1, prev_t2):
             # Home itself is unreachable only for a geometry that should have failed validation.
@@ -270,7 +297,7 @@ class Platform:
                 hi = mid
         return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, target, saturated=True)
 
-    def motor_jacobian(self, target: Target, eps: float = 1e-6) -> np.ndarray:
+    def motor_jacobian(self, target: Target | tuple[float, float, float], eps: float = 1e-6) -> np.ndarray:
         """d(motor angles)/d(heave, roll, pitch) at ``target``, (3, 3) [rad/m, rad/rad, rad/rad].
 
         Central differences of the closed form (home branch); column j is the motor-velocity
@@ -291,19 +318,20 @@ class Platform:
             J[:, j] = (plus - minus) / (2 * eps)
         return J
 
-    def reachable(self, heave, roll, pitch) -> np.ndarray:
+    def reachable(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> np.ndarray:
         """Vectorised reachability only (home branch, motor limits), (N,) bool.
 
         A lean form of :meth:`inverse_batch` for searches (the soft workspace limit): the same
         closed form, without knee angles, poses or reasons.
         """
         with np.errstate(invalid="ignore"):
-            ratio, t1, _ = self._legs_batch(*self._plate_batch(heave, roll, pitch)[4:], branches=1)
+            _, _, _, _, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
+            ratio, t1, _ = self._legs_batch(Cx, Cy, Cz, branches=1)
             ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1[0])) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
-        return ok.all(axis=1)
+        return np.asarray(ok.all(axis=1))
 
     # --------------------------------------------------------------------- batch inverse
-    def inverse_batch(self, heave, roll, pitch) -> BatchIKSolution:
+    def inverse_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> BatchIKSolution:
         """Vectorised closed-form IK over N poses (home branch), no exception per pose.
 
         Args:
@@ -350,7 +378,7 @@ class Platform:
         )
 
     # --------------------------------------------------------------------------- forward
-    def leg_points(self, motor_angles, knee_angles) -> tuple[np.ndarray, np.ndarray]:
+    def leg_points(self, motor_angles: ArrayLike, knee_angles: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """B_n and C_n in the world frame for given joint angles, each (3, 3) [m]."""
         g = self.geometry
         m = np.asarray(motor_angles, float)
@@ -374,7 +402,9 @@ class Platform:
         roll, pitch, yaw = euler_zyx(Rm)
         return Pose(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw, float(p[2] - self.home_height))
 
-    def rod_end_misalignment(self, motor_angles, knee_angles, plate_rotation) -> np.ndarray:
+    def rod_end_misalignment(
+        self, motor_angles: ArrayLike, knee_angles: ArrayLike, plate_rotation: ArrayLike
+    ) -> np.ndarray:
         """Rotation of each rod end (ball joint C_n) away from its home orientation [rad], (3,).
 
         Rod n's frame is Rz(azimuth) Ry(theta_n1 + theta_n2); the rod-end bearing sees the plate
@@ -389,24 +419,12 @@ class Platform:
         s, c = np.sin(d)[:, None, None], np.cos(d)[:, None, None]
         M = np.eye(3)[None] + s * Kn + (1.0 - c) * self._Kv2
         tr = np.einsum("nij,ji->n", M, np.asarray(plate_rotation, float))
-        return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
-
-    def closure_residuals(self, motor_angles, knee_angles) -> np.ndarray:
-        """Eq. (13) residuals |C_iC_j| - sqrt(3) r for pairs (1,2), (1,3), (3,2) [m]."""
-        _, C = self.leg_points(motor_angles, knee_angles)
-        side = self.geometry.side
-        return np.array(
-            [
-                np.linalg.norm(C[0] - C[1]) - side,
-                np.linalg.norm(C[0] - C[2]) - side,
-                np.linalg.norm(C[2] - C[1]) - side,
-            ]
-        )
+        return np.asarray(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
 
     def forward(
         self,
-        motor_angles,
-        previous=None,
+        motor_angles: ArrayLike,
+        previous: Previous = None,
         *,
         tol: float = 1e-12,
         max_iterations: int = 50,
@@ -447,7 +465,7 @@ class Platform:
         u = self._u
         ez = np.array([0.0, 0.0, 1.0])
 
-        def residual(k):
+        def residual(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             _, C = self.leg_points(m, k)
             f = np.array([np.dot(C[i] - C[j], C[i] - C[j]) - side2 for i, j in pairs])
             return f / (2.0 * g.side), C  # ~ metres near the solution

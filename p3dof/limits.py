@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -76,9 +76,9 @@ class MotorLimits:
     """Symmetric motor limits, the same for the three motors.
 
     Attributes:
-        position: |motor angle| <= position [rad] (the paper's eq. 14: 45 deg).
-        rate: |d angle/dt| <= rate [rad/s].
-        accel: |d^2 angle/dt^2| <= accel [rad/s^2], or ``None`` for no acceleration limit.
+        position: ``|motor angle| <= position`` [rad] (the paper's eq. 14: 45 deg).
+        rate: ``|d angle/dt| <= rate`` [rad/s].
+        accel: ``|d^2 angle/dt^2| <= accel`` [rad/s^2], or ``None`` for no acceleration limit.
 
     Raises:
         InvalidInputError: A limit that is not positive and finite (position also <= pi/2).
@@ -108,7 +108,7 @@ class MotorLimits:
         """Limits of a platform: its ``motor_limit`` and the motor's speed (or ``rate`` [rad/s])."""
         return cls(float(geometry.motor_limit), motor.max_velocity if rate is None else rate, accel)  # type: ignore[attr-defined]
 
-    def with_(self, **changes: float | None) -> MotorLimits:
+    def with_(self, **changes: Any) -> MotorLimits:
         """A copy with some limits changed (validated again)."""
         from dataclasses import replace
 
@@ -117,6 +117,21 @@ class MotorLimits:
     def step(self, dt: float) -> float:
         """Largest move in ``dt`` seconds [rad]."""
         return self.rate * dt
+
+    def _bounds_scalar(self, prev: float, dt: float, v: float | None) -> tuple[float, float]:
+        p = self.position
+        if dt == math.inf:
+            return -p, p
+        s = self.rate * dt
+        lo = max(-p, prev - s)
+        hi = min(p, prev + s)
+        if self.accel is not None and v is not None:
+            alo = max(lo, prev + (v - self.accel * dt) * dt)
+            ahi = min(hi, prev + (v + self.accel * dt) * dt)
+            if alo <= ahi:  # position and rate take precedence where the bounds conflict
+                lo, hi = alo, ahi
+        # a previous command outside the limits (limits tightened) may only move back inside
+        return min(lo, hi), hi
 
     def bounds(
         self, previous: np.ndarray, dt: float, velocity: np.ndarray | None = None
@@ -128,25 +143,10 @@ class MotorLimits:
         precedence: a motor that must stop at a limit may brake harder than ``accel``).
         ``dt = inf`` means no rate limit.
         """
-        p = self.position
-        prev = np.asarray(previous, float)
-        if math.isfinite(dt):
-            s = self.rate * dt
-            lo = np.maximum(-p, prev - s)
-            hi = np.minimum(p, prev + s)
-            if self.accel is not None and velocity is not None:
-                v = np.asarray(velocity, float)
-                alo = np.maximum(lo, prev + (v - self.accel * dt) * dt)
-                ahi = np.minimum(hi, prev + (v + self.accel * dt) * dt)
-                ok = alo <= ahi
-                lo = np.where(ok, alo, lo)
-                hi = np.where(ok, ahi, hi)
-        else:
-            lo = np.full(prev.shape, -p)
-            hi = np.full(prev.shape, p)
-        # a previous command outside the limits (limits tightened) may only move back inside
-        lo = np.minimum(lo, hi)
-        return lo, hi
+        prev = np.asarray(previous, float).reshape(-1)
+        vel = None if velocity is None else np.asarray(velocity, float).reshape(-1)
+        b = [self._bounds_scalar(float(prev[i]), dt, None if vel is None else float(vel[i])) for i in range(len(prev))]
+        return np.array([x[0] for x in b]), np.array([x[1] for x in b])
 
     def clamp(
         self,
@@ -158,28 +158,38 @@ class MotorLimits:
         """The one clamp: ``angles`` [rad] into the limits, from ``previous`` over ``dt`` [s].
 
         Non-finite entries are replaced by ``previous`` (or 0): a failure upstream never reaches a
-        motor. The rate bound holds exactly in floating point.
+        motor. The rate bound holds exactly in floating point: ``|out - previous| <= rate * dt``.
         """
-        a = np.array(angles, dtype=float).reshape(-1)
+        a = [float(x) for x in np.asarray(angles, float).reshape(-1)]
+        n = len(a)
         p = self.position
-        none = np.zeros(a.shape, bool)
+        out = [0.0] * n
+        pos = [False] * n
+        rate = [False] * n
+        acc = [False] * n
         if previous is None:
-            out = np.clip(np.where(np.isfinite(a), a, 0.0), -p, p)
-            return Clamped(out, np.abs(out) >= p, none, none.copy())
-        prev = np.asarray(previous, float).reshape(-1)
-        a = np.where(np.isfinite(a), a, prev)
-        lo, hi = self.bounds(prev, dt, velocity)
-        out = np.clip(a, lo, hi)
-        rate_hit = none
-        if math.isfinite(dt):
+            for i, x in enumerate(a):
+                y = min(p, max(-p, x)) if math.isfinite(x) else 0.0
+                out[i] = y
+                pos[i] = abs(y) >= p
+        else:
+            prev = [float(x) for x in np.asarray(previous, float).reshape(-1)]
+            vel = None if velocity is None else [float(x) for x in np.asarray(velocity, float).reshape(-1)]
             s = self.rate * dt
-            # exact invariant: step back one ulp where rounding put us beyond prev +- s
-            for _ in range(4):
-                over = np.abs(out - prev) > s
-                if not over.any():
-                    break
-                out = np.where(over, np.nextafter(out, prev), out)
-            rate_hit = np.abs(out - prev) >= s * (1.0 - 1e-9)
-        pos_hit = np.abs(out) >= p
-        accel_hit = (out != a) & ~rate_hit & ~pos_hit
-        return Clamped(out, pos_hit, rate_hit, accel_hit)
+            for i in range(n):
+                x = a[i] if math.isfinite(a[i]) else prev[i]
+                lo, hi = self._bounds_scalar(prev[i], dt, None if vel is None else vel[i])
+                y = min(hi, max(lo, x))
+                if dt != math.inf:
+                    # exact invariant: step back one ulp where rounding put y beyond prev +- s (a
+                    # previous command outside tightened limits is the only case where the position
+                    # limit wins over the rate limit)
+                    for _ in range(4):
+                        if abs(y - prev[i]) <= s:
+                            break
+                        y = math.nextafter(y, prev[i])
+                    rate[i] = abs(y - prev[i]) >= s * (1.0 - 1e-9)
+                out[i] = y
+                pos[i] = abs(y) >= p
+                acc[i] = y != x and not rate[i] and not pos[i]
+        return Clamped(np.array(out), np.array(pos), np.array(rate), np.array(acc))

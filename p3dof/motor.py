@@ -13,18 +13,21 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["StepperBank", "StepperSettings"]
 
 
 @dataclass(frozen=True)
 class StepperSettings:
-    """Attributes:
-    full_steps_per_rev: 200 for a 1.8 deg motor.
-    microsteps: Driver microstepping (1, 2, 4, 8, 16, ...).
-    max_speed: [rad/s] (default 1.2 rad/s ~ 69 deg/s: the paper notes its stepper could not
-        fully follow the desired angles).
-    max_accel: [rad/s^2].
+    """Figures of the simulated stepper and its driver.
+
+    Attributes:
+        full_steps_per_rev: 200 for a 1.8 deg motor.
+        microsteps: Driver microstepping (1, 2, 4, 8, 16, ...).
+        max_speed: [rad/s] (default 1.2 rad/s ~ 69 deg/s: the paper notes its stepper could not
+            fully follow the desired angles).
+        max_accel: [rad/s^2].
     """
 
     full_steps_per_rev: int = 200
@@ -51,7 +54,7 @@ class StepperBank:
         self.n = n
         self.reset()
 
-    def reset(self, angles=None) -> None:
+    def reset(self, angles: ArrayLike | None = None) -> None:
         a = np.zeros(self.n) if angles is None else np.asarray(angles, float)
         self.steps = np.round(a / self.settings.step_angle).astype(np.int64)
         self._pos = self.steps * self.settings.step_angle  # continuous position [rad]
@@ -62,7 +65,7 @@ class StepperBank:
         """Shaft angles [rad] (quantised to microsteps)."""
         return self.steps * self.settings.step_angle
 
-    def update(self, target, dt: float) -> np.ndarray:
+    def update(self, target: ArrayLike, dt: float) -> np.ndarray:
         """Advance ``dt`` [s] towards ``target`` angles [rad]; return the new shaft angles."""
         st = self.settings
         tgt = np.round(np.asarray(target, float) / st.step_angle) * st.step_angle
@@ -81,13 +84,3 @@ class StepperBank:
         self.velocity = v_new
         self.steps = np.round(pos / st.step_angle).astype(np.int64)
         return self.angles
-
-    def simulate(self, times, targets) -> np.ndarray:
-        """Run a whole target trajectory (N,) times [s], (N, n) targets [rad] -> (N, n) angles."""
-        self.reset(targets[0])
-        out = np.empty_like(np.asarray(targets, float))
-        prev = times[0]
-        for i, (t, tgt) in enumerate(zip(times, targets)):
-            out[i] = self.update(tgt, max(t - prev, 1e-9)) if i else self.angles
-            prev = t
-        return out

@@ -12,15 +12,17 @@ eq. (3) and (6) (and because the rod B_3C_3 has length l_2 and turns by the knee
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .geometry import PlatformGeometry
 
 S3 = math.sqrt(3.0)
 
 
-def _h(rot: np.ndarray, p) -> np.ndarray:
+def _h(rot: np.ndarray, p: ArrayLike) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3] = rot
     T[:3, 3] = p
@@ -106,11 +108,11 @@ def T_C3_B3(g: PlatformGeometry, t32: float, *, t31: float | None = None, litera
 def leg_transform(g: PlatformGeometry, leg: int, t1: float, t2: float) -> np.ndarray:
     """Eq. (10): T_Cn^O for leg ``leg`` (1, 2 or 3) with motor angle t1 and knee angle t2."""
     if leg == 1:
-        return T_A1_O(g) @ T_B1_A1(g, t1) @ T_C1_B1(g, t2)
+        return np.asarray(T_A1_O(g) @ T_B1_A1(g, t1) @ T_C1_B1(g, t2))
     if leg == 2:
-        return T_A2_O(g) @ T_B2_A2(g, t1) @ T_C2_B2(g, t2)
+        return np.asarray(T_A2_O(g) @ T_B2_A2(g, t1) @ T_C2_B2(g, t2))
     if leg == 3:
-        return T_A3_O(g) @ T_B3_A3(g, t1) @ T_C3_B3(g, t2)
+        return np.asarray(T_A3_O(g) @ T_B3_A3(g, t1) @ T_C3_B3(g, t2))
     raise ValueError(f"leg must be 1, 2 or 3, got {leg!r}")
 
 
@@ -118,16 +120,18 @@ def knee_point(g: PlatformGeometry, leg: int, t1: float) -> np.ndarray:
     """B_n in O coordinates (translation of T_Bn^O)."""
     A = (T_A1_O, T_A2_O, T_A3_O)[leg - 1](g)
     B = (T_B1_A1, T_B2_A2, T_B3_A3)[leg - 1](g, t1)
-    return (A @ B)[:3, 3]
+    return np.asarray((A @ B)[:3, 3])
 
 
-def ball_points(g: PlatformGeometry, motor_angles, knee_angles) -> np.ndarray:
+def ball_points(g: PlatformGeometry, motor_angles: Sequence[float], knee_angles: Sequence[float]) -> np.ndarray:
     """Eq. (11)-(12): C_n = (x_Cn, y_Cn, z_Cn) for n = 1..3, shape (3, 3) [m]."""
     return np.array([leg_transform(g, n + 1, motor_angles[n], knee_angles[n])[:3, 3] for n in range(3)])
 
 
-def constraint_residuals(g: PlatformGeometry, motor_angles, knee_angles) -> np.ndarray:
-    """Eq. (13): |C1C2| - sqrt(3) r, |C1C3| - sqrt(3) r, |C3C2| - sqrt(3) r [m]."""
+def constraint_residuals(
+    g: PlatformGeometry, motor_angles: Sequence[float], knee_angles: Sequence[float]
+) -> np.ndarray:
+    """Eq. (13): ``|C1C2| - sqrt(3) r``, ``|C1C3| - sqrt(3) r``, ``|C3C2| - sqrt(3) r`` [m]."""
     C = ball_points(g, motor_angles, knee_angles)
     side = S3 * g.r
     return np.array(

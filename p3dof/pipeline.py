@@ -13,12 +13,10 @@ parks the platform before returning.
 
 from __future__ import annotations
 
-import csv
 import math
 import sys
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,7 +32,7 @@ from .telemetry.sample import GameState, TelemetrySample
 from .values import Target
 from .workspace import WorkspaceLimiter
 
-__all__ = ["GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study", "write_outputs"]
+__all__ = ["GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study"]
 
 # one recorded row per tick, by name: (column, width)
 _COLUMNS: tuple[tuple[str, int], ...] = (
@@ -182,7 +180,9 @@ class Pipeline:
         max_rate: float | None = None,
         record: bool = True,
     ) -> None:
-        import solvers
+        from .solving import load_solvers
+
+        solvers = load_solvers()
 
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 1.0 <= rate <= 5000.0):
             raise InvalidInputError("rate", rate, "must be in [1, 5000] Hz")
@@ -243,8 +243,8 @@ class Pipeline:
     def tick(self, now: float) -> None:
         """One control tick at session time ``now`` [s]."""
         t0 = time.perf_counter()
-        for s in self.source.poll(now):
-            self.latest = s
+        for sample in self.source.poll(now):
+            self.latest = sample
             self.last_valid = now
         s = self.latest
         active = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
@@ -426,45 +426,20 @@ def gain_study(
 ) -> list[GainPoint]:
     """RMS tracking error [deg] of the stepper model for several gains k on the same desired run.
 
-    The same :func:`command_law` and tick times as the pipeline, so for the run's own k (and a
-    simulated sink with the same ``settings``) the figure equals the run summary's.
+    The same :func:`command_law` and tick period (``1 / rate``) as the pipeline, so for the run's
+    own k (and a simulated sink with the same ``settings``) the figure equals the run summary's
+    ``tracking_rms_deg``.
     """
     out = []
-    dt_nominal = float(report.t[1] - report.t[0]) if len(report.t) > 1 else 0.01
-    dts = np.diff(report.t, prepend=report.t[0] - dt_nominal) if len(report.t) else np.zeros(0)
+    dt = 1.0 / report.summary.rate_hz
     for k in ks:
         bank = StepperBank(settings)
         prev = np.zeros(3)
         act = np.zeros(3)
         acts = np.empty_like(report.desired)
-        for i, (d, dt) in enumerate(zip(report.desired, dts)):
-            prev = command_law(d, act, prev, k, limits, float(dt) if dt > 0 else dt_nominal)
-            act = bank.update(prev, float(dt) if dt > 0 else dt_nominal)
+        for i, d in enumerate(report.desired):
+            prev = command_law(d, act, prev, k, limits, dt)
+            act = bank.update(prev, dt)
             acts[i] = act
         out.append(GainPoint(float(k), tracking_rms_deg(report.desired, acts) if len(acts) else 0.0))
     return out
-
-
-def write_outputs(report: RunReport, out_dir: str | Path, limit: float, k: float) -> list[Path]:
-    """motors.csv, fig7_motor_angles.png, fig8_desired_vs_actual.png, cueing.png."""
-    from . import viz
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    csv_path = out / "motors.csv"
-    header = ["t_s"]
-    for kind in ("desired", "commanded", "actual"):
-        header += [f"{kind}{n}_rad" for n in (1, 2, 3)]
-    header += ["target_heave_m", "target_roll_rad", "target_pitch_rad", "telemetry_active"]
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for i in range(len(report.t)):
-            vals = (report.t[i], *report.desired[i], *report.commanded[i], *report.actual[i], *report.target[i])
-            w.writerow([repr(float(x)) for x in vals] + [int(report.active[i])])
-    return [
-        csv_path,
-        viz.plot_motor_angles(report, out / "fig7_motor_angles.png", limit),
-        viz.plot_desired_vs_actual(report, out / "fig8_desired_vs_actual.png", k),
-        viz.plot_cueing(report, out / "cueing.png"),
-    ]

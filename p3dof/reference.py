@@ -1,11 +1,13 @@
 """Reference ("CAD") poses: named motor-angle situations and the plate pose MuJoCo assembles.
 
 The paper checks its equations against CAD positions. p3dof keeps a small set of named
-situations in ``robot_description/reference_poses.yaml``: motor angles, and the plate pose, knee
+situations (shipped as package data, ``p3dof/data/reference_poses.yaml``, with a copy in
+``robot_description/`` kept identical by a test): motor angles, and the plate pose, knee
 angles and C_n coordinates that MuJoCo's constraint equations give for them (an engine that shares
 nothing with p3dof's IK). Regenerate with::
 
     p3dof reference-poses --out robot_description/reference_poses.yaml
+    cp robot_description/reference_poses.yaml p3dof/data/
 
 Units in the file: metres and radians (``motor_angles_deg`` is repeated for people).
 """
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .geometry import TABLE_I, PlatformGeometry
 from .kinematics import Platform
@@ -24,12 +27,13 @@ from .values import Pose, Target
 
 __all__ = ["DEFAULT_PATH", "SITUATIONS", "ReferencePose", "dump", "generate", "load", "situation_motor_angles"]
 
-DEFAULT_PATH = Path(__file__).resolve().parent.parent / "robot_description" / "reference_poses.yaml"
+DEFAULT_PATH = Path(__file__).resolve().parent / "data" / "reference_poses.yaml"
+"""The reference poses as installed with the package (works from a wheel)."""
 
 _D = math.radians
 
 # name -> (description, how the motor angles are chosen)
-SITUATIONS: dict[str, tuple[str, object]] = {
+SITUATIONS: dict[str, tuple[str, Target | tuple[float, float, float]]] = {
     "home": ("all motors at 0", (0.0, 0.0, 0.0)),
     "heave_up": ("all motors at +30 deg", (30.0, 30.0, 30.0)),
     "heave_down": ("all motors at -30 deg", (-30.0, -30.0, -30.0)),
@@ -59,7 +63,7 @@ class ReferencePose:
     ball_points: np.ndarray  # (3, 3) m
 
 
-def situation_motor_angles(spec, platform: Platform) -> np.ndarray:
+def situation_motor_angles(spec: Target | tuple[float, float, float], platform: Platform) -> np.ndarray:
     """Motor angles [rad] of a situation: given in degrees (rounded to 1e-4 deg) or, for a target,
     the motor angles at the edge of reach on the way from home (closed form, saturated)."""
     if isinstance(spec, Target):
@@ -67,7 +71,7 @@ def situation_motor_angles(spec, platform: Platform) -> np.ndarray:
         deg = np.round(np.degrees(m), 4)
     else:
         deg = np.asarray(spec, float)
-    return np.radians(deg)
+    return np.asarray(np.radians(deg))
 
 
 def generate(geometry: PlatformGeometry | None = None) -> list[ReferencePose]:
@@ -94,7 +98,7 @@ def generate(geometry: PlatformGeometry | None = None) -> list[ReferencePose]:
     return out
 
 
-def _floats(a) -> list:
+def _floats(a: ArrayLike) -> list[float]:
     return [float(x) for x in np.asarray(a).reshape(-1)]
 
 

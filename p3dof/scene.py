@@ -1,6 +1,6 @@
 """3-D scenes in meshcat: the mechanism as p3dof solves it, next to the reference ("CAD") poses.
 
-``reference_scene()`` draws every reference situation of ``robot_description/reference_poses.yaml``
+``reference_scene()`` draws every reference situation of the shipped reference poses
 side by side: the links from p3dof's closed-form IK of the reference plate pose (steel cranks,
 aluminium rods, blue plate) and, as red spheres, the C_n points MuJoCo assembled. They coincide when
 the kinematics agree; the returned report gives the largest distance. ``static_html`` writes a
@@ -18,17 +18,20 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .kinematics import Platform
+from .values import Pose
 
 __all__ = ["chromium_path", "draw_platform", "reference_scene", "screenshot"]
 
 _COLORS = {"steel": 0x9A9AA5, "rod": 0xD0D0D6, "plate": 0x3F5A8C, "base": 0x555555, "ref": 0xE0202A, "motor": 0x222222}
 
 
-def _meshcat():
+def _meshcat() -> tuple[Any, Any, Any]:
     try:
         import meshcat
         import meshcat.geometry as g
@@ -56,13 +59,20 @@ def _segment_transform(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return T
 
 
-def draw_platform(vis, platform: Platform, motor_angles, knee_angles, pose, offset=(0.0, 0.0, 0.0)) -> None:
+def draw_platform(
+    vis: Any,
+    platform: Platform,
+    motor_angles: ArrayLike,
+    knee_angles: ArrayLike,
+    pose: Pose,
+    offset: ArrayLike = (0.0, 0.0, 0.0),
+) -> None:
     """Draw the mechanism for given joint angles and plate pose under ``vis`` (a meshcat path)."""
     _, g, tf = _meshcat()
     off = np.asarray(offset, float)
     geo = platform.geometry
 
-    def mat(name, opacity=1.0):
+    def mat(name: str, opacity: float = 1.0) -> Any:
         return g.MeshLambertMaterial(color=_COLORS[name], opacity=opacity, transparent=opacity < 1)
 
     base = tf.translation_matrix(off + np.array([0.0, 0.0, -0.11]))
@@ -91,7 +101,9 @@ def draw_platform(vis, platform: Platform, motor_angles, knee_angles, pose, offs
     vis["seat_back"].set_transform(T @ tf.translation_matrix([-0.18, 0, 0.17]))
 
 
-def reference_scene(vis=None, platform: Platform | None = None, spacing: float = 0.85):
+def reference_scene(
+    vis: Any = None, platform: Platform | None = None, spacing: float = 0.85
+) -> tuple[Any, list[dict[str, Any]]]:
     """Draw all reference poses in a grid; return (visualizer, report rows).
 
     Each row: name, the largest distance [m] between p3dof's C_n (closed-form IK of the reference
@@ -132,7 +144,7 @@ def chromium_path() -> str | None:
     return None
 
 
-def screenshot(html: str | Path, png: str | Path, size=(1200, 800), budget_ms: int = 5000) -> Path:
+def screenshot(html: str | Path, png: str | Path, size: tuple[int, int] = (1200, 800), budget_ms: int = 5000) -> Path:
     """Render a page with headless Chromium (software WebGL) to a PNG.
 
     Raises:
@@ -165,7 +177,7 @@ def screenshot(html: str | Path, png: str | Path, size=(1200, 800), budget_ms: i
     return png
 
 
-def close(vis) -> None:
+def close(vis: Any) -> None:
     """Stop the meshcat server a Visualizer started."""
     proc = getattr(getattr(vis, "window", None), "server_proc", None)
     if proc is not None:

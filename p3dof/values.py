@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .exceptions import InvalidInputError
 
@@ -27,9 +28,9 @@ __all__ = [
 ]
 
 
-def finite(name: str, value) -> float:
+def finite(name: str, value: object) -> float:
     try:
-        v = float(value)
+        v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise InvalidInputError(name, value, "must be a real number") from None
     if not math.isfinite(v):
@@ -37,7 +38,7 @@ def finite(name: str, value) -> float:
     return v
 
 
-def finite_vector(name: str, value, n: int = 3) -> np.ndarray:
+def finite_vector(name: str, value: object, n: int = 3) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -51,7 +52,7 @@ def finite_vector(name: str, value, n: int = 3) -> np.ndarray:
     return a
 
 
-def rotation_zyx(roll, pitch, yaw) -> np.ndarray:
+def rotation_zyx(roll: ArrayLike, pitch: ArrayLike, yaw: ArrayLike) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll); broadcasts, returns shape (..., 3, 3)."""
     cr, sr = np.cos(roll), np.sin(roll)
     cp, sp = np.cos(pitch), np.sin(pitch)
@@ -224,4 +225,4 @@ class BatchIKSolution:
     leg: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
     def __len__(self) -> int:
-        return self.motor_angles.shape[0]
+        return int(self.motor_angles.shape[0])

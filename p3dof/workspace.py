@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,7 +26,10 @@ __all__ = [
     "jacobian_grid",
     "motor_rates_at",
     "plot_workspace",
+    "ray_edge",
+    "tilt_boundary",
     "tilt_grid",
+    "workspace_figure",
 ]
 
 
@@ -65,12 +69,14 @@ def extents(platform: Platform | None = None) -> Extents:
     )
 
 
-def tilt_grid(platform: Platform | None = None, heave: float = 0.0, max_angle: float = math.radians(30), n: int = 121):
+def tilt_grid(
+    platform: Platform | None = None, heave: float = 0.0, max_angle: float = math.radians(30), n: int = 121
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Reachable (roll, pitch) grid at a given heave.
 
     Returns:
         roll [rad] (n,), pitch [rad] (n,), reachable (n, n) bool [pitch index, roll index],
-        max |motor angle| (n, n) [rad] (NaN where unreachable).
+        max ``|motor angle|`` (n, n) [rad] (NaN where unreachable).
     """
     p = platform or Platform()
     a = np.linspace(-max_angle, max_angle, n)
@@ -79,22 +85,84 @@ def tilt_grid(platform: Platform | None = None, heave: float = 0.0, max_angle: f
     reach = b.reachable.reshape(n, n)
     use = np.full(R.size, np.nan)
     use[b.reachable] = np.abs(b.motor_angles[b.reachable]).max(axis=1)
-    use = use.reshape(n, n)
-    return a, a, reach, use
+    return a, a, reach, use.reshape(n, n)
 
 
-def heave_range_vs_tilt(platform: Platform | None = None, tilt: np.ndarray | None = None, axis: str = "roll"):
-    """Reachable heave interval [m] as a function of a pure roll or pitch [rad]."""
+def ray_edge(
+    platform: Platform,
+    base: np.ndarray,
+    direction: np.ndarray,
+    max_distance: float,
+    coarse: int = 64,
+    iterations: int = 40,
+) -> np.ndarray:
+    """Distance along each ray from ``base`` (N, 3) in ``direction`` (N, 3) (heave [m], roll, pitch
+    [rad]) to the first unreachable point, vectorised: a coarse scan then bisection to
+    ``max_distance * 2**-iterations``. Rays whose base is unreachable give 0; rays reachable all
+    the way give ``max_distance``. (The reachable set is not star-shaped at extreme tilts, so the
+    first exit is the edge a soft limit or a saturation from ``base`` meets.)"""
+    base = np.atleast_2d(np.asarray(base, float))
+    d = np.atleast_2d(np.asarray(direction, float))
+    n = max(len(base), len(d))
+    base = np.broadcast_to(base, (n, 3))
+    d = np.broadcast_to(d, (n, 3))
+
+    def ok(t: np.ndarray) -> np.ndarray:
+        pts = base + t[:, None] * d
+        return p.reachable(pts[:, 0], pts[:, 1], pts[:, 2])
+
+    p = platform
+    lo = np.zeros(n)
+    hi = np.full(n, max_distance)
+    open_ = ok(lo)  # rays that start inside
+    found = ~open_
+    hi[found] = 0.0
+    for k in range(1, coarse + 1):
+        t = np.full(n, max_distance * k / coarse)
+        r = ok(t)
+        newly = ~found & ~r
+        hi[newly] = t[newly]
+        found |= newly
+        lo = np.where(~found, t, lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        r = ok(mid)
+        active = open_ & (hi < max_distance)
+        lo = np.where(active & r, mid, lo)
+        hi = np.where(active & ~r, mid, hi)
+    return np.where(open_, np.where(hi >= max_distance, max_distance, lo), 0.0)
+
+
+def tilt_boundary(
+    platform: Platform | None = None, heave: float = 0.0, n: int = 360, max_angle: float = math.radians(60)
+) -> tuple[np.ndarray, np.ndarray]:
+    """The edge of the reachable (roll, pitch) region at ``heave`` [m], seen from zero tilt: for
+    ``n`` directions, the first unreachable tilt along the ray (bisection to ~1e-12 rad, not a grid
+    staircase). Returns roll, pitch [rad], each (n + 1,), closed."""
     p = platform or Platform()
-    tilt = np.radians(np.linspace(-25, 25, 101)) if tilt is None else np.asarray(tilt)
-    h = np.linspace(-0.12, 0.12, 961)
-    lo, hi = np.full(len(tilt), np.nan), np.full(len(tilt), np.nan)
-    for i, t in enumerate(tilt):
-        r, pi = (t, 0.0) if axis == "roll" else (0.0, t)
-        ok = p.inverse_batch(h, r, pi).reachable
-        if ok.any():
-            lo[i], hi[i] = h[ok].min(), h[ok].max()
-    return tilt, lo, hi
+    th = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    d = np.stack([np.zeros(n), np.cos(th), np.sin(th)], axis=1)
+    r = ray_edge(p, np.array([heave, 0.0, 0.0]), d, max_angle)
+    roll, pitch = r * np.cos(th), r * np.sin(th)
+    return np.r_[roll, roll[:1]], np.r_[pitch, pitch[:1]]
+
+
+def heave_range_vs_tilt(
+    platform: Platform | None = None, tilt: np.ndarray | None = None, axis: str = "roll"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Reachable heave interval [m] (lower, upper edge by bisection from heave 0) as a function of
+    a pure roll or pitch [rad]; NaN where zero heave is not reachable at that tilt."""
+    p = platform or Platform()
+    tilt = np.radians(np.linspace(-25, 25, 101)) if tilt is None else np.asarray(tilt, float)
+    if axis not in ("roll", "pitch"):
+        raise ValueError(f"axis must be 'roll' or 'pitch', got {axis!r}")
+    col = 1 if axis == "roll" else 2
+    base = np.zeros((len(tilt), 3))
+    base[:, col] = tilt
+    up = ray_edge(p, base, np.array([1.0, 0.0, 0.0]), 0.5)
+    down = ray_edge(p, base, np.array([-1.0, 0.0, 0.0]), 0.5)
+    inside = p.reachable(base[:, 0], base[:, 1], base[:, 2])
+    return tilt, np.where(inside, -down, np.nan), np.where(inside, up, np.nan)
 
 
 def jacobian_grid(
@@ -103,7 +171,7 @@ def jacobian_grid(
     max_angle: float = math.radians(25),
     n: int = 61,
     eps: float = 1e-6,
-):
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Motor Jacobians d(motor)/d(heave, roll, pitch) over a (roll, pitch) grid, vectorised.
 
     Returns:
@@ -158,45 +226,59 @@ def motor_rates_at(platform: Platform | None = None, target: Target | None = Non
     return MotorRates(h, r, pt)
 
 
-def plot_workspace(path: str | Path, platform: Platform | None = None, heaves=(-0.04, -0.02, 0.0, 0.02, 0.04)) -> Path:
-    """Figure: reachable roll/pitch regions at several heaves, and heave range vs tilt."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+def workspace_figure(
+    platform: Platform | None = None, heaves: tuple[float, ...] = (-0.04, -0.02, 0.0, 0.02, 0.04)
+) -> Any:
+    """A matplotlib Figure: the edge of the reachable roll/pitch region at several heaves (exact,
+    by bisection along rays from zero tilt) and the reachable heave range vs pure roll / pitch.
+    (Notebooks show it inline; :func:`plot_workspace` saves it.)"""
     import matplotlib.pyplot as plt
 
     p = platform or Platform()
+    lim = math.degrees(p.geometry.motor_limit)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
     cmap = plt.get_cmap("viridis")
     for i, h in enumerate(heaves):
-        roll, pitch, reach, _ = tilt_grid(p, h, n=161)
-        ax1.contour(
-            np.degrees(roll),
-            np.degrees(pitch),
-            reach.astype(float),
-            levels=[0.5],
-            colors=[cmap(i / max(1, len(heaves) - 1))],
-        )
-        ax1.plot([], [], color=cmap(i / max(1, len(heaves) - 1)), label=f"heave {h * 1e3:+.0f} mm")
-    ax1.set_xlabel("roll [deg] (+ right side down)")
-    ax1.set_ylabel("pitch [deg] (+ nose down)")
-    ax1.set_title("Reachable roll/pitch within +/-45 deg motors")
+        roll, pitch = tilt_boundary(p, h)
+        c = cmap(i / max(1, len(heaves) - 1))
+        ax1.plot(np.degrees(roll), np.degrees(pitch), color=c, lw=1.4, label=f"heave {h * 1e3:+.0f} mm")
+    ax1.axhline(0, color="0.7", lw=0.6)
+    ax1.axvline(0, color="0.7", lw=0.6)
+    ax1.set_xlabel("roll [deg]  (+ right side down)")
+    ax1.set_ylabel("pitch [deg]  (+ nose down)")
+    ax1.set_title(f"Edge of the reachable roll/pitch region (motors +/-{lim:.0f} deg)")
     ax1.set_aspect("equal")
     ax1.grid(alpha=0.3)
     ax1.legend(fontsize=8)
     for axis, color in (("roll", "tab:red"), ("pitch", "tab:brown")):
         t, lo, hi = heave_range_vs_tilt(p, axis=axis)
-        ax2.fill_between(np.degrees(t), lo * 1e3, hi * 1e3, color=color, alpha=0.25, label=f"pure {axis}")
-    ax2.set_xlabel("tilt [deg]")
+        sign = "+ right side down" if axis == "roll" else "+ nose down"
+        ax2.fill_between(np.degrees(t), lo * 1e3, hi * 1e3, color=color, alpha=0.25, label=f"pure {axis} ({sign})")
+        ax2.plot(np.degrees(t), lo * 1e3, color=color, lw=0.8)
+        ax2.plot(np.degrees(t), hi * 1e3, color=color, lw=0.8)
+    ax2.set_xlabel("tilt [deg]  (roll: + right side down; pitch: + nose down)")
     ax2.set_ylabel("reachable heave [mm]")
     ax2.set_title("Heave range vs pure roll / pitch")
     ax2.grid(alpha=0.3)
     ax2.legend()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    return fig
+
+
+def plot_workspace(
+    path: str | Path, platform: Platform | None = None, heaves: tuple[float, ...] = (-0.04, -0.02, 0.0, 0.02, 0.04)
+) -> Path:
+    """Save :func:`workspace_figure` as a PNG (Agg backend, no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = workspace_figure(platform, heaves)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
     plt.close(fig)
-    return path
+    return out
 
 
 class WorkspaceLimiter:

@@ -36,7 +36,7 @@ DEFAULT_MAX_RATE = MOTOR_34HS59.max_velocity
 """Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.limits.MotorSpec`)."""
 
 
-def coerce_target(target: object) -> Target:
+def coerce_target(target: Any) -> Target:
     """A :class:`p3dof.Target` from a Target or a (heave, roll, pitch) triple.
 
     Raises:
@@ -45,7 +45,7 @@ def coerce_target(target: object) -> Target:
     if isinstance(target, Target):
         return target
     try:
-        h, r, p = target  # type: ignore[misc]
+        h, r, p = target
     except (TypeError, ValueError):
         raise InvalidInputError("target", target, "must be a p3dof.Target or (heave, roll, pitch)") from None
     return Target(h, r, p)
@@ -135,7 +135,7 @@ class Result:
 
     @property
     def knee_angles(self) -> np.ndarray:
-        return self.q[KNEE_Q]
+        return np.asarray(self.q[KNEE_Q])
 
     @property
     def task_error_norm(self) -> float:
@@ -276,11 +276,11 @@ class Solver(abc.ABC):
 
     @property
     def q(self) -> np.ndarray:
-        return self._q.copy()
+        return np.array(self._q)
 
     @property
     def motor_angles(self) -> np.ndarray:
-        return self._q[MOTOR_Q].copy()
+        return np.array(self._q[MOTOR_Q])
 
     def step(self, target: object, dt: float) -> Result:
         """One differential-IK step of ``dt`` [s] towards ``target``.

@@ -37,7 +37,7 @@ def run(steps: int = 2000, solves: int = 100) -> list[dict]:
     dt = 0.01
     traj = trajectory(steps, dt)
     rng = np.random.default_rng(0)
-    goals = []
+    goals: list[tuple[p3dof.Target, np.ndarray]] = []
     while len(goals) < solves:
         t = p3dof.Target(*rng.uniform([-0.05, -0.25, -0.25], [0.05, 0.25, 0.25]))
         with contextlib.suppress(p3dof.UnreachableError):
@@ -78,7 +78,7 @@ def run(steps: int = 2000, solves: int = 100) -> list[dict]:
     return rows
 
 
-def main(argv=None) -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=2000, help="100 Hz steps per backend (default 2000)")
     ap.add_argument("--solves", type=int, default=100, help="full solves per backend (default 100)")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import numpy as np
 
 from p3dof.description import KNEE_Q, MOTOR_Q
@@ -17,9 +19,12 @@ class ClosedFormSolver(Solver):
     solution within the rate limits and closes the loops with the paper's Newton FK."""
 
     name = "closed-form"
-    OPTIONS = {}
+    OPTIONS: ClassVar[dict[str, Any]] = {}
 
-    def _propose(self, target: Target, dt: float, lo, hi):
+    def _setup(self) -> None:
+        self._exact: np.ndarray | None = None
+
+    def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         sol = self.platform.inverse(target, previous=self._previous(), saturate=True)
         q = self._q.copy()
         q[MOTOR_Q] = sol.motor_angles
@@ -37,7 +42,7 @@ class ClosedFormSolver(Solver):
         return FKSolution(self._q[MOTOR_Q], self._q[KNEE_Q], None, None, 0, 0.0)  # type: ignore[arg-type]
 
     def _project(self, q: np.ndarray) -> np.ndarray:
-        exact = getattr(self, "_exact", None)
+        exact = self._exact
         if exact is not None and np.array_equal(exact[MOTOR_Q], q[MOTOR_Q]):
             return exact
         try:

@@ -16,6 +16,7 @@ After each step the passive joints are projected back onto the closures with MuJ
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -27,28 +28,40 @@ from p3dof.values import Target
 from .base import Solver
 from .task import task_error, task_jacobian
 
+_FILTERS_SET = False
 
-def _mink():
-    import warnings
 
+def _mink() -> Any:
+    """The mink module, with the two warnings it would print on every call silenced once (at the
+    first solver set-up, not per tick)."""
+    global _FILTERS_SET
     import mink
-    from qpsolvers.warnings import SparseConversionWarning
 
-    # mink hands dense matrices to qpsolvers, which converts them for OSQP and warns every call.
-    warnings.filterwarnings("ignore", category=SparseConversionWarning)
-    # qpsolvers calls osqp.solve() without raise_error; OSQP announces a future default change.
-    warnings.filterwarnings("ignore", message="The default value of raise_error", category=PendingDeprecationWarning)
+    if not _FILTERS_SET:
+        import warnings
+
+        from qpsolvers.warnings import SparseConversionWarning
+
+        # mink hands dense matrices to qpsolvers, which converts them for OSQP and warns every call.
+        warnings.filterwarnings("ignore", category=SparseConversionWarning)
+        # qpsolvers calls osqp.solve() without raise_error; OSQP announces a future default change.
+        warnings.filterwarnings(
+            "ignore", message="The default value of raise_error", category=PendingDeprecationWarning
+        )
+        _FILTERS_SET = True
     return mink
 
 
-def _make_task_class():
+def _make_task_class() -> tuple[Any, Any]:
     mink = _mink()
     import mujoco
 
-    class _HeaveRollPitchTask(mink.Task):
+    class _HeaveRollPitchTask(mink.Task):  # type: ignore[misc, name-defined]
         """Exact heave/roll/pitch of body ``plate`` (world z and Z-Y-X Euler roll, pitch)."""
 
-        def __init__(self, model, home_height: float, cost=(1.0, 1.0, 1.0), gain: float = 1.0):
+        def __init__(
+            self, model: Any, home_height: float, cost: tuple[float, ...] = (1.0, 1.0, 1.0), gain: float = 1.0
+        ) -> None:
             super().__init__(cost=np.asarray(cost, float), gain=gain)
             self.body = model.body("plate").id
             self.home_height = home_height
@@ -59,26 +72,26 @@ def _make_task_class():
         def set_target(self, target: Target) -> None:
             self.target = target
 
-        def compute_error(self, configuration) -> np.ndarray:
+        def compute_error(self, configuration: Any) -> np.ndarray:
             d = configuration.data
             R = d.xmat[self.body].reshape(3, 3)
             return task_error(R, d.xpos[self.body][2], self.home_height, self.target)
 
-        def compute_jacobian(self, configuration) -> np.ndarray:
+        def compute_jacobian(self, configuration: Any) -> np.ndarray:
             m, d = configuration.model, configuration.data
             mujoco.mj_jacBody(m, d, self._jp, self._jr, self.body)
             return task_jacobian(d.xmat[self.body].reshape(3, 3), self._jp, self._jr)
 
-    class _MotorAccelerationLimit(mink.Limit):
+    class _MotorAccelerationLimit(mink.Limit):  # type: ignore[misc, name-defined]
         """|dq_motor / dt - v_prev| <= a_max dt, as G dq <= h."""
 
-        def __init__(self, model, indices, a_max: float):
+        def __init__(self, model: Any, indices: np.ndarray, a_max: float) -> None:
             self.indices = np.asarray(indices)
             self.a_max = a_max
             self.v_prev = np.zeros(len(indices))
             self.P = np.eye(model.nv)[self.indices]
 
-        def compute_qp_inequalities(self, configuration, dt):
+        def compute_qp_inequalities(self, configuration: Any, dt: float) -> Any:
             G = np.vstack([self.P, -self.P])
             h = np.r_[(self.v_prev + self.a_max * dt) * dt, -(self.v_prev - self.a_max * dt) * dt]
             return mink.limits.Constraint(G=G, h=h)
@@ -91,7 +104,7 @@ class MinkSolver(Solver):
     OPTIONS = {"qp_solver": "osqp", "damping": 1e-10, "eps": 1e-9}
 
     def _setup(self) -> None:
-        mink = _mink()
+        mink = self._mink = _mink()
         import mujoco
 
         self._mj = mujoco
@@ -125,8 +138,8 @@ class MinkSolver(Solver):
         if self.acc_limit is not None:
             self.acc_limit.v_prev = self._v.copy()
 
-    def _propose(self, target: Target, dt: float, lo, hi):
-        mink = _mink()
+    def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
+        mink = self._mink
         self.task.set_target(target)
         limits = [self.config_limit]
         step_dt = dt

@@ -25,7 +25,7 @@ class NewtonSolver(Solver):
         self.task = PinocchioTask(self._referee)
         self.nv = self._referee.model.nv
 
-    def _propose(self, target: Target, dt: float, lo, hi):
+    def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         q = self._q
         e, Jt, r, Jc = self.task.evaluate(q, target)
         w = float(self.options["closure_weight"])

@@ -14,6 +14,8 @@ OSQP's setup on every call, about ten times slower).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from p3dof.description import MOTOR_Q
@@ -34,6 +36,7 @@ class PinocchioQPSolver(Solver):
 
         pm = self._referee
         self.task = PinocchioTask(pm)
+        self.last_qp_iterations = 0
         nv = pm.model.nv
         self.nv = nv
         self.nc = 3 * len(pm.loops)
@@ -67,7 +70,7 @@ class PinocchioQPSolver(Solver):
         )
         self._osqp = osqp
 
-    def _propose(self, target: Target, dt: float, lo, hi):
+    def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         q = self._q
         e, Jt, r, Jc = self.task.evaluate(q, target)
         H = Jt.T @ self._W @ Jt + self.options["damping"] * np.eye(self.nv)
@@ -91,7 +94,7 @@ class PinocchioQPSolver(Solver):
         return q + res.x, 1
 
 
-def _csc_order(M, rows, cols) -> np.ndarray:
+def _csc_order(M: Any, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Permutation taking entries listed as (rows, cols) to the CSC data order of M."""
     M = M.tocsc()
     key = {}

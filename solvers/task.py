@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from p3dof.engines.pinocchio import PinocchioModel
 from p3dof.values import Target, euler_zyx
 
 
@@ -43,9 +44,9 @@ def task_jacobian(R: np.ndarray, jac_lin_world: np.ndarray, jac_ang_world: np.nd
 
 
 class PinocchioTask:
-    """Task error and Jacobian evaluated with Pinocchio on a :class:`p3dof.model.PinocchioModel`."""
+    """Task error and Jacobian evaluated with Pinocchio on a :class:`p3dof.engines.pinocchio.PinocchioModel`."""
 
-    def __init__(self, pm) -> None:
+    def __init__(self, pm: PinocchioModel) -> None:
         import pinocchio as pin
 
         self._pin = pin
@@ -66,7 +67,9 @@ class PinocchioTask:
         return e, Jt, r, Jc
 
 
-def reduced_task_jacobian(pm, q: np.ndarray, motor_idx, passive_idx) -> np.ndarray:
+def reduced_task_jacobian(
+    pm: PinocchioModel, q: np.ndarray, motor_idx: np.ndarray, passive_idx: np.ndarray
+) -> np.ndarray:
     """d(heave, roll, pitch)/d(motor angles), (3, 3), analytically from Pinocchio.
 
     The loop closures tie the passive joints to the motors: ``J_c,p v_p + J_c,m v_m = 0``, so
@@ -76,4 +79,4 @@ def reduced_task_jacobian(pm, q: np.ndarray, motor_idx, passive_idx) -> np.ndarr
     _, Jt, _, Jc = PinocchioTask(pm).evaluate(q, Target())
     Jcp = Jc[:, passive_idx]
     dvp = -np.linalg.lstsq(Jcp, Jc[:, motor_idx], rcond=None)[0]
-    return Jt[:, motor_idx] + Jt[:, passive_idx] @ dvp
+    return np.asarray(Jt[:, motor_idx] + Jt[:, passive_idx] @ dvp)

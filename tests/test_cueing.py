@@ -11,7 +11,7 @@ from p3dof.cueing import G, MotionCueing, TransferFunction, load_profile
 from p3dof.motor import StepperBank, StepperSettings
 from p3dof.telemetry import TelemetrySample
 from p3dof.workspace import WorkspaceLimiter
-from tests.conftest import targets
+from tests.strategies import targets
 
 PLATFORM = p3dof.Platform()
 

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 import p3dof
 from p3dof import InvalidInputError, Target, UnreachableError
-from tests.conftest import targets
+from tests.strategies import targets
 
 DEG = math.pi / 180
 

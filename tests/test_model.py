@@ -9,7 +9,7 @@ from hypothesis import assume, given, settings
 import p3dof
 from p3dof.engines.mujoco import MujocoModel
 from p3dof.engines.pinocchio import PinocchioModel
-from tests.conftest import targets
+from tests.strategies import targets
 
 
 @pytest.fixture(scope="module")

@@ -8,6 +8,8 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
+FIGURES = {"workspace_analysis.ipynb": 3, "solver_comparison.ipynb": 1}
+"""Figures each notebook must embed when executed (inline backend)."""
 
 
 def test_there_are_notebooks():
@@ -29,5 +31,11 @@ def test_executes(path, tmp_path):
         nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )
     client.execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
-    assert not errors
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    pngs = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(pngs) == FIGURES[path.name], f"{path.name}: {len(pngs)} embedded figures"
+    # no matplotlib artist leaked as a cell's value (e.g. "Text(0.5, 1.0, '...')")
+    texts = [o["data"]["text/plain"] for o in outputs if o.output_type == "execute_result" and "text/plain" in o.data]
+    assert not [t for t in texts if t.startswith(("Text(", "<matplotlib", "[<matplotlib"))], texts
+    assert list(tmp_path.iterdir()) == [], "a notebook left files behind"

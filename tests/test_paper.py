@@ -8,7 +8,7 @@ from hypothesis import assume, given
 
 import p3dof
 from p3dof import paper
-from tests.conftest import targets
+from tests.strategies import targets
 
 
 def test_leg_frames_match_azimuths():

@@ -11,7 +11,7 @@ from hypothesis import assume, given, settings
 import p3dof
 import solvers
 from p3dof.description import MOTOR_Q
-from tests.conftest import targets
+from tests.strategies import targets
 
 NAMES = solvers.available()
 PLATFORM = p3dof.Platform()

@@ -28,7 +28,9 @@ def _round(x: Any) -> Any:
 
 
 def _ik_with_solver(args: argparse.Namespace, platform: Platform, target: Target) -> int:
-    import solvers
+    from ..solving import load_solvers
+
+    solvers = load_solvers()
 
     solver = solvers.create(args.solver, platform)
     res = solver.solve(target)

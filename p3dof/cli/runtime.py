@@ -49,9 +49,10 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
 
 def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> int:
     from ..cueing import load_profile
-    from ..pipeline import Pipeline, gain_study, write_outputs
+    from ..pipeline import Pipeline, gain_study
     from ..sinks import SimulatedMotors, Sink, create_sink
     from ..telemetry import open_source
+    from ..viz import write_outputs
 
     profile = load_profile(args.profile)
     source = open_source(source_url)

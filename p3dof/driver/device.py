@@ -48,7 +48,7 @@ class DeviceError(P3dofError):
 
 
 class ProtocolMismatchError(DeviceError):
-    def __init__(self, host: int, device: int, firmware) -> None:
+    def __init__(self, host: int, device: int, firmware: tuple[int, int, int]) -> None:
         self.host = host
         self.device = device
         super().__init__(
@@ -169,7 +169,7 @@ class Device:
         self.status: P.Status | None = None
         self.hello: P.HelloReply | None = None
         self.estopped = False
-        self._port = None
+        self._port: Any = None
         self._seq = 0
         self._wlock = threading.Lock()
         self._slot: tuple[int, int, int] | None = None  # newest pending setpoint (steps)
@@ -200,7 +200,7 @@ class Device:
         self.open()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def open(self) -> None:
@@ -240,6 +240,7 @@ class Device:
                 f"{self.url}: no HELLO_REPLY within {max(self.timeout, 1.0):.1f} s (is it a p3dof device?)"
             )
         h = self.hello
+        assert h is not None
         if h.protocol != P.PROTOCOL_VERSION:
             raise ProtocolMismatchError(P.PROTOCOL_VERSION, h.protocol, h.firmware)
         self.command(P.MsgType.CONFIGURE, P.CONFIGURE.pack(*self.cfg.as_tuple()))
@@ -278,7 +279,7 @@ class Device:
             self._shutdown()
 
     # --------------------------------------------------------------------- I/O
-    def _send(self, msg_type, payload: bytes = b"", waiter: threading.Event | None = None) -> int:
+    def _send(self, msg_type: int, payload: bytes = b"", waiter: threading.Event | None = None) -> int:
         with self._wlock:
             self._seq = (self._seq + 1) & 0xFF
             seq = self._seq
@@ -296,7 +297,7 @@ class Device:
                 raise DeviceError(f"{self.url}: write failed: {e}") from None
         return seq
 
-    def command(self, msg_type, payload: bytes = b"", timeout: float | None = None) -> P.Frame:
+    def command(self, msg_type: int, payload: bytes = b"", timeout: float | None = None) -> P.Frame:
         """Send a command and wait for its ACK; raises :class:`DeviceError` on NACK or timeout."""
         ev = threading.Event()
         seq = self._send(msg_type, payload, waiter=ev)
@@ -443,14 +444,14 @@ class Device:
         self._last_sp, self._last_sp_t = c.angles, now
         return c.angles
 
-    def send_setpoint(self, angles) -> np.ndarray:
+    def send_setpoint(self, angles: object) -> np.ndarray:
         """Queue motor angles [rad] (non-blocking; the newest wins). Returns what was queued."""
         if self.estopped:
             raise DeviceError("e-stop active: reset_estop() first")
         c = self.safe(angles)
-        steps = tuple(round(float(x) / self.step_angle) for x in c)
         lim = self.cfg.soft_limit_steps
-        steps = tuple(max(-lim, min(lim, s)) for s in steps)
+        s1, s2, s3 = (max(-lim, min(lim, round(float(x) / self.step_angle))) for x in c)
+        steps = (s1, s2, s3)
         with self._slot_cv:
             if self._slot is not None:
                 self.stats.superseded += 1

@@ -60,7 +60,7 @@ class EmulatedDevice:
         self.lost = 0
         self.frames_ok = 0
         self.last_seq = 0
-        self._expected = None
+        self._expected: int | None = None
         self._tx_seq = 0
         self._last_setpoint = time.monotonic()
         self._lock = threading.RLock()
@@ -118,7 +118,7 @@ class EmulatedDevice:
                 self.homed = True
 
     # ----------------------------------------------------------------- protocol
-    def _frame(self, msg_type, payload: bytes = b"") -> bytes:
+    def _frame(self, msg_type: int, payload: bytes = b"") -> bytes:
         self._tx_seq = (self._tx_seq + 1) & 0xFF
         return P.encode_frame(msg_type, self._tx_seq, payload)
 
@@ -138,8 +138,8 @@ class EmulatedDevice:
             | (P.Flags.CONFIGURED if self.configured else 0)
         )
         return P.Status(
-            tuple(self.positions),
-            tuple(self.target),
+            (self.positions[0], self.positions[1], self.positions[2]),
+            (self.target[0], self.target[1], self.target[2]),
             flags,
             self.parser.crc_errors,
             self.parser.framing_errors,
@@ -191,7 +191,7 @@ class EmulatedDevice:
                 self._last_setpoint = time.monotonic()
                 if self._log_writer:
                     self._log_writer.writerow([f"{time.monotonic() - self._t0:.4f}", f.seq, *steps, *self.positions])
-                    if self.accepted % 100 == 0:
+                    if self.accepted % 100 == 0 and self._log is not None:
                         self._log.flush()
                 return b""  # setpoints are not acknowledged one by one (STATUS counts them)
             if f.type == T.CONFIGURE:
@@ -250,7 +250,7 @@ class Emulator:
         mode: str = "tcp",
         port: int = 0,
         faults: Faults | None = None,
-        log=None,
+        log: str | Path | None = None,
         protocol_version: int = P.PROTOCOL_VERSION,
         host: str = "127.0.0.1",
     ) -> None:
@@ -282,11 +282,11 @@ class Emulator:
             self.port = self._srv.getsockname()[1]
             self.url = f"socket://{host}:{self.port}"
 
-    def __enter__(self):
+    def __enter__(self) -> Emulator:
         self.start()
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     def start(self) -> None:

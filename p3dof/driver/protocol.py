@@ -13,6 +13,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Any
 
 from ..exceptions import P3dofError
 
@@ -171,7 +172,7 @@ ACK = struct.Struct("<BB")
 NACK = struct.Struct("<BBB")
 
 
-def _unpack(st: struct.Struct, payload: bytes, what: str):
+def _unpack(st: struct.Struct, payload: bytes, what: str) -> tuple[Any, ...]:
     if len(payload) != st.size:
         raise ProtocolError(f"{what} payload is {len(payload)} bytes, expected {st.size}")
     return st.unpack(payload)
@@ -198,7 +199,8 @@ def encode_setpoint(seq: int, steps: object) -> bytes:
 
 
 def decode_setpoint(payload: bytes) -> tuple[int, int, int]:
-    return _unpack(SETPOINT, payload, "SETPOINT")
+    a, b, c = _unpack(SETPOINT, payload, "SETPOINT")
+    return int(a), int(b), int(c)
 
 
 @dataclass(frozen=True)
@@ -224,7 +226,7 @@ class Config:
     def encode(self, seq: int) -> bytes:
         return encode_frame(MsgType.CONFIGURE, seq, CONFIGURE.pack(*self.as_tuple()))
 
-    def as_tuple(self):
+    def as_tuple(self) -> tuple[int, int, int, int, int, int]:
         return (
             self.steps_per_rev,
             self.microsteps,

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..geometry import TABLE_I, PlatformGeometry
 from ..kinematics import Platform
@@ -82,7 +83,7 @@ class EngineFK:
     iterations: int = 0
 
 
-def forward(engine: str, motor_angles: object, geometry: PlatformGeometry = TABLE_I) -> EngineFK:
+def forward(engine: str, motor_angles: ArrayLike, geometry: PlatformGeometry = TABLE_I) -> EngineFK:
     """Forward kinematics with the engine named ``engine`` (see :data:`ENGINES`).
 
     The motor limits and input checks are the same for every engine (the paper's FK checks them).

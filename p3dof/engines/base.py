@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..description import BALL_JOINTS, KNEE_JOINTS, MOTOR_JOINTS, PASSIVE_JOINTS
 from ..exceptions import AssemblyError, DescriptionError, InvalidInputError
@@ -23,7 +24,9 @@ from .constraints import LoopConstraint
 __all__ = ["EngineModel", "gauss_newton", "joint_configuration", "pose_from_homogeneous"]
 
 
-def joint_configuration(geometry: PlatformGeometry, motor_angles, knee_angles, plate_rotation) -> np.ndarray:
+def joint_configuration(
+    geometry: PlatformGeometry, motor_angles: ArrayLike, knee_angles: ArrayLike, plate_rotation: ArrayLike
+) -> np.ndarray:
     """Full joint vector q (order :data:`p3dof.description.JOINT_NAMES`) from motor and knee angles
     and the plate orientation, with the ball angles computed analytically (no engine needed).
 
@@ -113,6 +116,10 @@ class EngineModel(abc.ABC):
         self.urdf_text = urdf_text
         self.loops = loops
         self.home_height = geometry.home_height
+        # filled by _index_joints once the engine knows its joints
+        self.joint_names: list[str] = []
+        self.nq = 0
+        self.motor_idx = self.knee_idx = self.ball_idx = self.passive_idx = np.zeros(0, dtype=int)
 
     def _index_joints(self, names: list[str], nq: int) -> None:
         self.joint_names = list(names)
@@ -150,7 +157,9 @@ class EngineModel(abc.ABC):
     def closure_residual(self, q: np.ndarray) -> np.ndarray:
         """p_successor - p_predecessor per loop, world axes [m]."""
 
-    def configuration(self, motor_angles, knee_angles, ball_angles=(0.0, 0.0, 0.0)) -> np.ndarray:
+    def configuration(
+        self, motor_angles: ArrayLike, knee_angles: ArrayLike, ball_angles: ArrayLike = (0.0, 0.0, 0.0)
+    ) -> np.ndarray:
         """Joint vector q from motor, knee and ball (z, y, x) angles [rad]."""
         q = np.zeros(self.nq)
         q[self.motor_idx] = motor_angles
@@ -163,7 +172,7 @@ class EngineModel(abc.ABC):
         return self.configuration(np.zeros(3), np.full(3, self.geometry.home_knee_angle))
 
     def assemble(
-        self, motor_angles, q0: np.ndarray | None = None, *, tol: float = 1e-12, max_iterations: int = 50
+        self, motor_angles: ArrayLike, q0: np.ndarray | None = None, *, tol: float = 1e-12, max_iterations: int = 50
     ) -> np.ndarray:
         """All joint coordinates that close the loops for given motor angles [rad].
 
@@ -196,7 +205,7 @@ class EngineModel(abc.ABC):
         q[self.motor_idx] = motor_angles
         return self.close_loops(q, tol=tol, max_iterations=max_iterations)
 
-    def forward(self, motor_angles, q0: np.ndarray | None = None) -> tuple[Pose, np.ndarray]:
+    def forward(self, motor_angles: ArrayLike, q0: np.ndarray | None = None) -> tuple[Pose, np.ndarray]:
         """Plate pose and full q for given motor angles [rad] (via :meth:`assemble`)."""
         q = self.assemble(motor_angles, q0)
         return self.plate_pose(q), q

@@ -81,7 +81,7 @@ def parse_constraints(urdf_text: str) -> list[LoopConstraint]:
     except ET.ParseError as e:
         raise DescriptionError(f"URDF is not well-formed XML: {e}") from None
     links = [str(el.get("name")) for el in root.findall("link")]
-    out = []
+    out: list[LoopConstraint] = []
     for el in root.findall("constraint"):
         name = el.get("name") or f"constraint{len(out)}"
         ctype = el.get("type", "position")

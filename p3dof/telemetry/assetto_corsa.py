@@ -85,14 +85,20 @@ def decode_ac_carinfo(data: bytes, t: float, signs: AxisSigns = DEFAULT_SIGNS) -
 
 def encode_ac_carinfo(
     speed_ms: float = 0.0,
-    acc_g=(0.0, 0.0, 0.0),
+    acc_g: tuple[float, float, float] = (0.0, 0.0, 0.0),
     in_pit: bool = False,
     identifier: bytes = b"a",
     size: int | None = None,
 ) -> bytes:
     """Build an RTCarInfo packet (for tests and the fake server). ``acc_g`` = (vertical,
     horizontal, frontal) in g, in AC's field order."""
-    vals = [identifier, AC_CARINFO.size if size is None else size, speed_ms * 3.6, speed_ms * 2.23694, speed_ms]
+    vals: list[object] = [
+        identifier,
+        AC_CARINFO.size if size is None else size,
+        speed_ms * 3.6,
+        speed_ms * 2.23694,
+        speed_ms,
+    ]
     vals += [False, False, False, False, bool(in_pit), False]
     vals += list(acc_g)
     vals += [0, 0, 0, 0]
@@ -100,8 +106,12 @@ def encode_ac_carinfo(
     return AC_CARINFO.pack(*vals)
 
 
-def encode_ac_handshake(car="p3dof car", driver="p3dof", track="test track", config="") -> bytes:
-    def f(s):
+def encode_ac_handshake(
+    car: str = "p3dof car", driver: str = "p3dof", track: str = "test track", config: str = ""
+) -> bytes:
+    """Build the 408-byte handshake response (tests, the fake server)."""
+
+    def f(s: str) -> bytes:
         return s.encode("utf-16-le").ljust(100, b"\x00")[:100]
 
     return AC_HANDSHAKE_RESPONSE.pack(f(car), f(driver), 4242, 1, f(track), f(config))
@@ -240,6 +250,7 @@ class ACUdpSource(Source):
             self.open()
         out = []
         mono = time.monotonic()
+        assert self.sock is not None
         while True:
             try:
                 data, _ = self.sock.recvfrom(4096)
@@ -254,9 +265,9 @@ class ACUdpSource(Source):
                 self.stats.received += 1
                 self._reject(e.reason, str(e))
                 continue
-            s = self._accept(s)
-            if s is not None:
-                out.append(s)
+            ok = self._accept(s)
+            if ok is not None:
+                out.append(ok)
         if mono - self._last_rx > self.timeout and mono >= self._next_try:
             log.warning("%s: no data for %.1f s, handshaking again", self.url, mono - self._last_rx)
             if not self._handshake(wait=0.0):
@@ -276,8 +287,9 @@ class ACSharedMemorySource(Source):
 
     def __init__(self) -> None:
         super().__init__()
-        self._phys = self._graph = None
-        self._last_packet = None
+        self._phys: Any = None
+        self._graph: Any = None
+        self._last_packet: int | None = None
         self._t0 = time.monotonic()
 
     def open(self) -> None:
@@ -312,5 +324,5 @@ class ACSharedMemorySource(Source):
         except TelemetryError as e:
             self._reject(e.reason, str(e))
             return []
-        s = self._accept(s)
-        return [s] if s else []
+        ok = self._accept(s)
+        return [ok] if ok else []

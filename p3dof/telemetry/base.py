@@ -50,8 +50,16 @@ class Source:
 
     url: str = ""
     replay: bool = False
-    duration: float = 0.0
-    exhausted: bool = False
+
+    @property
+    def duration(self) -> float:
+        """Length of a replay [s] (0 for a live source)."""
+        return 0.0
+
+    @property
+    def exhausted(self) -> bool:
+        """A replay has yielded its last sample (never for a live source)."""
+        return False
 
     @classmethod
     def from_url(cls, url: str, **kw: Any) -> Source:
@@ -138,6 +146,7 @@ class UdpListener(Source):
     def poll(self, now: float) -> list[TelemetrySample]:
         if self.sock is None:
             self.open()
+        assert self.sock is not None
         out = []
         while True:
             try:
@@ -150,9 +159,9 @@ class UdpListener(Source):
                 self.stats.received += 1
                 self._reject(e.reason, str(e))
                 continue
-            s = self._accept(s, restart_gap=1.0)
-            if s is not None:
-                out.append(s)
+            ok = self._accept(s, restart_gap=1.0)
+            if ok is not None:
+                out.append(ok)
         return out
 
 

@@ -16,7 +16,7 @@ import time
 
 from . import assetto_corsa as dec
 from .replay import SAMPLE_PATH, read_recording
-from .sample import G
+from .sample import G, TelemetrySample
 
 
 class FakeACServer:
@@ -25,7 +25,7 @@ class FakeACServer:
         host: str = "127.0.0.1",
         port: int = 0,
         rate: float = 100.0,
-        samples=None,
+        samples: list[TelemetrySample] | None = None,
         garbage_every: int = 0,
         nan_every: int = 0,
         pause_after: int = 0,
@@ -50,11 +50,11 @@ class FakeACServer:
     def url(self) -> str:
         return f"ac-udp://{self.address[0]}:{self.address[1]}"
 
-    def __enter__(self):
+    def __enter__(self) -> FakeACServer:
         self.start()
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     def start(self) -> None:

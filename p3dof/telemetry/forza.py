@@ -47,15 +47,25 @@ def decode_forza(data: bytes, t: float | None = None) -> TelemetrySample:
 
 def encode_forza(
     ts_ms: int = 0,
-    accel_xyz=(0.0, 0.0, 0.0),
-    velocity_xyz=(0.0, 0.0, 0.0),
-    angvel_xyz=(0.0, 0.0, 0.0),
-    ypr=(0.0, 0.0, 0.0),
+    accel_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    velocity_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    angvel_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ypr: tuple[float, float, float] = (0.0, 0.0, 0.0),
     race_on: bool = True,
     size: int = 232,
 ) -> bytes:
     """Build a Forza packet in Forza's own axes (tests, fake games)."""
-    vals = [1 if race_on else 0, ts_ms, 8000.0, 800.0, 3000.0, *accel_xyz, *velocity_xyz, *angvel_xyz, *ypr]
+    vals: list[float] = [
+        1 if race_on else 0,
+        ts_ms,
+        8000.0,
+        800.0,
+        3000.0,
+        *accel_xyz,
+        *velocity_xyz,
+        *angvel_xyz,
+        *ypr,
+    ]
     vals += [0.0] * 36 + [1, 0, 0, 0, 6]
     return FORZA_SLED.pack(*vals).ljust(size, b"\x00")
 

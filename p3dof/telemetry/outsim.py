@@ -36,7 +36,7 @@ def decode_outsim(data: bytes) -> TelemetrySample:
     fwd = (-sh, ch)
     left = (-ch, -sh)
 
-    def to_car(vec):
+    def to_car(vec: tuple[float, ...]) -> tuple[float, float, float]:
         return (vec[0] * fwd[0] + vec[1] * fwd[1], vec[0] * left[0] + vec[1] * left[1], vec[2])
 
     return TelemetrySample(
@@ -49,8 +49,14 @@ def decode_outsim(data: bytes) -> TelemetrySample:
 
 
 def encode_outsim(
-    time_ms=0, angvel=(0.0, 0.0, 0.0), hpr=(0.0, 0.0, 0.0), accel=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0), with_id=False
+    time_ms: int = 0,
+    angvel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    hpr: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    accel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    with_id: bool = False,
 ) -> bytes:
+    """Build an OutSim packet (tests, fake games): world-axes vectors, heading/pitch/roll [rad]."""
     b = OUTSIM.pack(time_ms, *angvel, *hpr, *accel, *vel, 0, 0, 0)
     return b + (struct.pack("<i", 7) if with_id else b"")
 

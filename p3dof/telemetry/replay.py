@@ -10,8 +10,9 @@ import csv
 import gzip
 import io
 from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 from urllib.parse import urlparse
 
 from .base import Source
@@ -23,7 +24,7 @@ SAMPLE_PATH = Path(__file__).resolve().parent.parent / "data" / "sample_lap.csv.
 """The bundled 50 s synthetic driving session."""
 
 
-def _open_text(path: Path):
+def _open_text(path: Path) -> IO[str]:
     if path.suffix == ".gz":
         return io.TextIOWrapper(gzip.open(path, "rb"), encoding="utf-8")
     return open(path, encoding="utf-8")
@@ -56,14 +57,15 @@ def read_recording(path: str | Path) -> tuple[list[TelemetrySample], Counter]:
             except (TypeError, ValueError):
                 rejected["malformed_row"] += 1
                 continue
-            out.append(TelemetrySample(v[0], tuple(v[1:4]), tuple(v[4:7]), tuple(v[7:10]), v[10], state))
+            out.append(TelemetrySample(v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8], v[9]), v[10], state))
     return out, rejected
 
 
-def write_recording(path: str | Path, samples, comment: str = "") -> int:
+def write_recording(path: str | Path, samples: Iterable[TelemetrySample], comment: str = "") -> int:
     """Write samples as a recording CSV (``.gz`` compresses). Returns the number of rows."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    f: IO[str]
     if path.suffix == ".gz":
         f = io.TextIOWrapper(gzip.GzipFile(path, "wb", mtime=0), encoding="utf-8", newline="")
     else:
@@ -116,11 +118,11 @@ class ReplaySource(Source):
             raise TelemetryError("empty_recording", f"{path}: no valid rows")
         return cls(samples, url, rej)
 
-    @property  # type: ignore[override]
+    @property
     def duration(self) -> float:
         return (self._samples[-1].t - self._t0) if self._samples else 0.0
 
-    @property  # type: ignore[override]
+    @property
     def exhausted(self) -> bool:
         return self._i >= len(self._samples)
 
