@@ -155,3 +155,22 @@ def test_cli_fk_engines_agree(engine, capsys):
     assert d["pose"]["yaw_deg"] == pytest.approx(math.degrees(fk.pose.yaw), abs=1e-6)
     assert d["pose"]["heave_mm"] == pytest.approx(fk.pose.heave * 1e3, abs=1e-6)
     assert d["closure_residual_m"] < 1e-9
+
+
+@pytest.mark.parametrize("cls", [PinocchioModel, MujocoModel], ids=["pinocchio", "mujoco"])
+def test_from_urdf_path_text_and_errors(cls, tmp_path):
+    from p3dof.description import URDF_PATH, generate_urdf
+
+    g = p3dof.PlatformGeometry(R=0.3, r=0.22, l1=0.095, l2=0.25)
+    f = tmp_path / "rig.urdf"
+    f.write_text(generate_urdf(g))
+    a, b = cls.from_urdf(f, g), cls.from_urdf(generate_urdf(g), g)
+    m = np.radians([10.0, -5.0, 15.0])
+    np.testing.assert_allclose(a.plate_pose(a.assemble(m)).position, b.plate_pose(b.assemble(m)).position, atol=1e-12)
+    ref = p3dof.Platform(g).forward(m).pose
+    np.testing.assert_allclose(a.plate_pose(a.assemble(m)).position, ref.position, atol=1e-9)
+    assert cls.from_urdf(URDF_PATH, p3dof.TABLE_I).nq == 9
+    with pytest.raises(p3dof.DescriptionError, match="cannot read URDF"):
+        cls.from_urdf(tmp_path / "missing.urdf", g)
+    with pytest.raises(TypeError, match="PlatformGeometry"):
+        cls(generate_urdf(g), "not a geometry")

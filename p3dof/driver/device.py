@@ -35,6 +35,7 @@ log = logging.getLogger("p3dof.driver")
 __all__ = [
     "Device",
     "DeviceError",
+    "DeviceLostError",
     "DeviceReport",
     "DeviceSink",
     "DeviceStats",
@@ -61,6 +62,20 @@ class DeviceTimeout(DeviceError, TimeoutError):
     """The device did not answer in time (also a ``TimeoutError``)."""
 
 
+class DeviceLostError(DeviceError):
+    """The link stayed down past the grace period: the platform's state is unknown.
+
+    Attributes:
+        since: ``time.monotonic()`` when the link went down.
+        lost_for: How long it has been down [s].
+    """
+
+    def __init__(self, url: str, since: float, lost_for: float) -> None:
+        self.since = since
+        self.lost_for = lost_for
+        super().__init__(f"{url}: device lost for {lost_for:.1f} s; platform state unknown")
+
+
 @dataclass
 class DeviceStats:
     """Host-side counters of one :class:`Device`."""
@@ -74,6 +89,9 @@ class DeviceStats:
     reconnects: int = 0
     write_errors: int = 0
     dropped_offline: int = 0
+    retries: int = 0
+    malformed: int = 0
+    reader_errors: int = 0
 
 
 @dataclass
@@ -110,6 +128,26 @@ class DeviceReport:
         return d
 
 
+def _open_error(url: str, e: Exception) -> str:
+    """One line saying why ``url`` cannot be opened and what to do."""
+    import errno
+
+    msg = str(e)
+    no = getattr(e, "errno", None)
+    if no == errno.EACCES or "Permission denied" in msg:
+        return (
+            f"cannot open {url}: permission denied; add yourself to the serial group "
+            "(Linux: sudo usermod -aG dialout $USER, then log in again)"
+        )
+    if no == errno.ENOENT or "No such file" in msg or "could not open port" in msg:
+        return f"cannot open {url}: no such port (is the board plugged in? `p3dof device list`-style tools: pyserial-ports)"
+    if "Connection refused" in msg or no == errno.ECONNREFUSED:
+        return f"cannot open {url}: connection refused (is the emulator or device server running?)"
+    if "Device or resource busy" in msg or no == errno.EBUSY:
+        return f"cannot open {url}: port busy (another program has it open)"
+    return f"cannot open {url}: {msg or type(e).__name__}"
+
+
 def _is_real_serial(url: str) -> bool:
     return "://" not in url and not url.startswith("/dev/pts/")
 
@@ -126,9 +164,14 @@ class Device:
         reset_wait: Seconds to wait after opening for the UNO's bootloader (default 2.0 on real
             serial ports, 0 otherwise).
         dtr: Set False to open without asserting DTR (no auto-reset on many Arduinos).
-        timeout: No frame from the device for this long [s] -> reconnect.
+        timeout: No valid frame from the device for this long [s] -> reconnect (noise does not
+            count as life).
         status_interval: STATUS_REQUEST period [s].
         enable: Enable the motors after connecting.
+        max_backoff: Longest wait between reconnection attempts [s].
+        retries: A command without an answer within ``retry_interval`` is sent again, up to this
+            many times, with the same SEQ (the device answers a repeat without acting twice).
+        retry_interval: Wait for a command's answer before repeating it [s].
     """
 
     def __init__(
@@ -144,6 +187,8 @@ class Device:
         status_interval: float = 0.05,
         enable: bool = True,
         max_backoff: float = 5.0,
+        retries: int = 5,
+        retry_interval: float = 0.2,
     ) -> None:
         self.url = url
         self.baudrate = baudrate
@@ -165,6 +210,8 @@ class Device:
         self.status_interval = status_interval
         self.want_enabled = enable
         self.max_backoff = max_backoff
+        self.retries = int(retries)
+        self.retry_interval = float(retry_interval)
         self.stats = DeviceStats()
         self.status: P.Status | None = None
         self.hello: P.HelloReply | None = None
@@ -181,7 +228,10 @@ class Device:
         self._answers: dict[int, P.Frame] = {}
         self._hello_event = threading.Event()
         self._status_event = threading.Event()
-        self._last_rx = 0.0
+        self._last_rx = 0.0  # monotonic time of the last *valid* frame
+        self._down_since: float | None = None  # link down since (monotonic), None while connected
+        self._last_cmd_seq: int | None = None
+        self._malformed_logged = 0
         self._stop = threading.Event()
         self._connected = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -204,8 +254,19 @@ class Device:
         self.close()
 
     def open(self) -> None:
-        """Connect, handshake, configure (and enable). Raises on mismatch or no answer."""
-        self._connect()
+        """Connect, handshake, configure (and enable).
+
+        Raises:
+            DeviceError: The port cannot be opened (the message says why and what to do), no
+                answer, or the device refused the configuration.
+            ProtocolMismatchError: The device speaks another protocol version.
+        """
+        try:
+            self._connect()
+        except DeviceError:
+            raise
+        except Exception as e:  # serial.SerialException, OSError, ValueError for a bad URL
+            raise DeviceError(_open_error(self.url, e)) from None
         self._threads = [
             threading.Thread(target=self._reader, daemon=True, name="p3dof-dev-rx"),
             threading.Thread(target=self._writer, daemon=True, name="p3dof-dev-tx"),
@@ -233,17 +294,15 @@ class Device:
         self._last_rx = time.monotonic()
 
     def _handshake(self) -> None:
-        self._hello_event.clear()
-        self._send(P.MsgType.HELLO, P.HELLO.pack(P.PROTOCOL_VERSION))
-        if not self._hello_event.wait(max(self.timeout, 1.0)):
-            raise DeviceTimeout(
-                f"{self.url}: no HELLO_REPLY within {max(self.timeout, 1.0):.1f} s (is it a p3dof device?)"
-            )
+        try:
+            self.command(P.MsgType.HELLO, P.HELLO.pack(P.PROTOCOL_VERSION))
+        except DeviceTimeout:
+            raise DeviceTimeout(f"{self.url}: no HELLO_REPLY (is it a p3dof device, at this baud rate?)") from None
         h = self.hello
         assert h is not None
         if h.protocol != P.PROTOCOL_VERSION:
             raise ProtocolMismatchError(P.PROTOCOL_VERSION, h.protocol, h.firmware)
-        self.command(P.MsgType.CONFIGURE, P.CONFIGURE.pack(*self.cfg.as_tuple()))
+        self.command(P.MsgType.CONFIGURE, self.cfg.payload())
         if self.want_enabled and not self.estopped:
             self.command(P.MsgType.ENABLE)
         # the rate clamp starts from where the shafts really are, not from an assumed 0
@@ -251,6 +310,7 @@ class Device:
         if st is not None:
             self._last_sp = np.array(st.positions) * self.step_angle
             self._last_sp_t = time.monotonic()
+        self._down_since = None
         self._connected.set()
 
     def _shutdown(self) -> None:
@@ -279,57 +339,110 @@ class Device:
             self._shutdown()
 
     # --------------------------------------------------------------------- I/O
-    def _send(self, msg_type: int, payload: bytes = b"", waiter: threading.Event | None = None) -> int:
+    def _send(
+        self, msg_type: int, payload: bytes = b"", waiter: threading.Event | None = None, seq: int | None = None
+    ) -> int:
+        """Write one frame; ``seq`` repeats an earlier frame's SEQ (a retransmission). Commands never
+        get the SEQ of the previous command (that would read as a retransmission): such a number
+        is spent on a STATUS_REQUEST first."""
         with self._wlock:
-            self._seq = (self._seq + 1) & 0xFF
-            seq = self._seq
-            if waiter is not None:  # registered before the frame leaves, so the answer cannot race it
-                self._pending[seq] = waiter
-            frame = P.encode_frame(msg_type, seq, payload)
             port = self._port
             if port is None:
                 raise DeviceError(f"{self.url}: not connected")
+            frames = []
+            if seq is None:
+                self._seq = (self._seq + 1) & 0xFF
+                if msg_type in P.COMMANDS and self._seq == self._last_cmd_seq:
+                    frames.append(P.encode_frame(P.MsgType.STATUS_REQUEST, self._seq))
+                    self._seq = (self._seq + 1) & 0xFF
+                seq = self._seq
+                if msg_type in P.COMMANDS:
+                    self._last_cmd_seq = seq
+            if waiter is not None:  # registered before the frame leaves, so the answer cannot race it
+                self._pending[seq] = waiter
+            frames.append(P.encode_frame(msg_type, seq, payload))
             try:
-                port.write(frame)
-                self.stats.frames_sent += 1
+                for fr in frames:
+                    port.write(fr)
+                    self.stats.frames_sent += 1
             except Exception as e:  # serial.SerialException, OSError
                 self.stats.write_errors += 1
                 raise DeviceError(f"{self.url}: write failed: {e}") from None
         return seq
 
     def command(self, msg_type: int, payload: bytes = b"", timeout: float | None = None) -> P.Frame:
-        """Send a command and wait for its ACK; raises :class:`DeviceError` on NACK or timeout."""
-        ev = threading.Event()
-        seq = self._send(msg_type, payload, waiter=ev)
-        if not ev.wait(self.timeout if timeout is None else timeout):
+        """Send a command and wait for its answer, repeating it (same SEQ) up to ``retries`` times.
+
+        Args:
+            timeout: Total time to wait [s] (default ``(retries + 1) * retry_interval``).
+
+        Raises:
+            DeviceTimeout: No answer after every try.
+            DeviceError: The device refused (NACK, with the reason), or the link failed.
+        """
+        name = P.MsgType(msg_type).name
+        tries = self.retries + 1
+        per_try = self.retry_interval if timeout is None else max(timeout / tries, 1e-3)
+        ev = self._hello_event if msg_type == P.MsgType.HELLO else threading.Event()
+        ev.clear()
+        seq = None
+        for attempt in range(tries):
+            seq = self._send(msg_type, payload, waiter=ev, seq=seq)
+            if ev.wait(per_try):
+                break
+            if attempt + 1 < tries:
+                self.stats.retries += 1
+        else:
+            self._pending.pop(seq, None)  # type: ignore[arg-type]
+            raise DeviceTimeout(f"{self.url}: no answer to {name} after {tries} tries")
+        if msg_type == P.MsgType.HELLO:
             self._pending.pop(seq, None)
-            raise DeviceTimeout(f"{self.url}: no answer to {P.MsgType(msg_type).name}")
+            return P.Frame(P.MsgType.HELLO_REPLY, 0)
         ans = self._answers.pop(seq)
         if ans.type == P.MsgType.NACK:
-            _, _, reason = P.NACK.unpack(ans.payload)
-            raise DeviceError(f"{self.url}: device refused {P.MsgType(msg_type).name}: {P.NackReason(reason).name}")
+            _, _, reason = P.decode_nack(ans.payload)
+            raise DeviceError(f"{self.url}: device refused {name}: {reason.name}")
         return ans
 
     def _reader(self) -> None:
         while not self._stop.is_set():
-            port = self._port
-            if port is None:
-                time.sleep(0.01)
-                continue
             try:
-                data = port.read(256)
-            except Exception:  # link failure
-                data = None
-            if data:
-                self._last_rx = time.monotonic()
-                for f in self.parser.feed(data):
-                    self._dispatch(f)
-            if data is None or time.monotonic() - self._last_rx > self.timeout:
-                if self._stop.is_set():
-                    break
-                self._reconnect()
+                self._read_once()
+            except Exception as e:  # the reader must not die: a failure is a lost link
+                self.stats.reader_errors += 1
+                log.warning("%s: reader error (%s); reconnecting", self.url, e)
+                if not self._stop.is_set():
+                    self._reconnect()
 
-    def _dispatch(self, f: P.Frame) -> None:
+    def _read_once(self) -> None:
+        port = self._port
+        if port is None:
+            time.sleep(0.01)
+            return
+        try:
+            data = port.read(256)
+        except Exception:  # link failure
+            data = None
+        if data:
+            for f in self.parser.feed(data):
+                if self._dispatch(f):
+                    self._last_rx = time.monotonic()  # alive = a valid frame, not a byte
+        silent = data is None or time.monotonic() - self._last_rx > self.timeout
+        if silent and not self._stop.is_set():
+            self._reconnect()
+
+    def _malformed(self, f: P.Frame, why: str) -> bool:
+        self.stats.malformed += 1
+        self._malformed_logged += 1
+        if self._malformed_logged <= 3 or self._malformed_logged % 1000 == 0:
+            log.warning(
+                "%s: ignored malformed frame type 0x%02x (%s) [%d so far]", self.url, f.type, why, self.stats.malformed
+            )
+        return False
+
+    def _dispatch(self, f: P.Frame) -> bool:
+        """Handle one frame from the device; False (counted in ``stats.malformed``) if it is
+        malformed or of an unknown type."""
         T = P.MsgType
         try:
             if f.type == T.STATUS:
@@ -338,19 +451,29 @@ class Device:
             elif f.type == T.HELLO_REPLY:
                 self.hello = P.HelloReply.decode(f.payload)
                 self._hello_event.set()
-            elif f.type in (T.ACK, T.NACK):
-                seq = f.payload[0]
-                if f.type == T.NACK:
-                    self.stats.nacks += 1
-                ev = self._pending.pop(seq, None)
-                if ev is not None:
-                    self._answers[seq] = f
-                    ev.set()
+            elif f.type == T.ACK:
+                seq, _ = P.decode_ack(f.payload)
+                self._answer(seq, f)
+            elif f.type == T.NACK:
+                seq, _, _ = P.decode_nack(f.payload)
+                self.stats.nacks += 1
+                self._answer(seq, f)
+            else:
+                return self._malformed(f, "unknown type")
         except P.ProtocolError as e:
-            log.warning("%s: bad %s payload: %s", self.url, f.type, e)
+            return self._malformed(f, str(e))
+        return True
+
+    def _answer(self, seq: int, f: P.Frame) -> None:
+        ev = self._pending.pop(seq, None)
+        if ev is not None:
+            self._answers[seq] = f
+            ev.set()
 
     def _reconnect(self) -> None:
         self._connected.clear()
+        if self._down_since is None:
+            self._down_since = time.monotonic()
         backoff = 0.1
         while not self._stop.is_set():
             log.warning("%s: link lost, reconnecting", self.url)
@@ -375,6 +498,11 @@ class Device:
             self._handshake()
         except DeviceError as e:
             log.warning("%s: handshake after reconnect failed: %s", self.url, e)
+
+    def lost_for(self) -> float:
+        """How long the link has been down [s] (0 while connected)."""
+        d = self._down_since
+        return 0.0 if d is None else time.monotonic() - d
 
     def _writer(self) -> None:
         next_status = 0.0

@@ -27,18 +27,49 @@ from ..motor import StepperBank, StepperSettings
 from . import protocol as P
 
 FIRMWARE_VERSION = (0, 1, 0)
-CAPABILITIES = int(P.Capability.STATUS_STREAM | P.Capability.SOFT_LIMITS | P.Capability.WATCHDOG | P.Capability.HOMING)
+CAPABILITIES = int(
+    P.Capability.STATUS_STREAM
+    | P.Capability.SOFT_LIMITS
+    | P.Capability.WATCHDOG
+    | P.Capability.HOMING
+    | P.Capability.RETRANSMIT
+)
 
 
 @dataclass
 class Faults:
-    """Fault injection on the host -> device byte stream."""
+    """Fault injection on the link: probabilities per byte, both directions.
 
-    drop: float = 0.0  # probability a received byte is dropped
-    corrupt: float = 0.0  # probability a received byte gets one bit flipped
-    delay: float = 0.0  # seconds added before each received chunk is processed
-    disconnect_after: int = 0  # close the connection after this many valid frames (TCP), 0 = never
+    Attributes:
+        drop: A byte received from the host is dropped.
+        corrupt: A byte received from the host gets one bit flipped.
+        tx_drop: A byte sent to the host is dropped.
+        tx_corrupt: A byte sent to the host gets one bit flipped.
+        delay: Seconds added before each received chunk is processed.
+        disconnect_after: Close the connection after this many valid frames (TCP), 0 = never.
+        seed: Random seed (reproducible faults).
+
+    Raises:
+        ValueError: A probability outside [0, 1], a negative delay or count.
+    """
+
+    drop: float = 0.0
+    corrupt: float = 0.0
+    tx_drop: float = 0.0
+    tx_corrupt: float = 0.0
+    delay: float = 0.0
+    disconnect_after: int = 0
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "corrupt", "tx_drop", "tx_corrupt"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ValueError(f"fault rate {name}={v!r} must be a probability in [0, 1]")
+        if not (isinstance(self.delay, (int, float)) and 0.0 <= self.delay <= 10.0):
+            raise ValueError(f"delay={self.delay!r} must be in [0, 10] s")
+        if not (isinstance(self.disconnect_after, int) and self.disconnect_after >= 0):
+            raise ValueError(f"disconnect_after={self.disconnect_after!r} must be a count >= 0")
 
 
 class EmulatedDevice:
@@ -61,6 +92,8 @@ class EmulatedDevice:
         self.frames_ok = 0
         self.last_seq = 0
         self._expected: int | None = None
+        self._last_command: tuple[int, int, bytes] | None = None  # (seq, type, reply) for retransmissions
+        self.duplicates = 0
         self._tx_seq = 0
         self._last_setpoint = time.monotonic()
         self._lock = threading.RLock()
@@ -158,9 +191,23 @@ class EmulatedDevice:
 
     def _handle(self, f: P.Frame) -> bytes:
         self.frames_ok += 1
-        if self._expected is not None:
-            self.lost += (f.seq - self._expected) & 0xFF
-        self._expected = (f.seq + 1) & 0xFF
+        last = self._last_command
+        if last is not None and f.type in P.COMMANDS and (f.seq, f.type) == last[:2]:
+            # a retransmission of the last command (its answer was lost): answer again, do not act again
+            self.duplicates += 1
+            return last[2]
+        if self._expected is not None and 0 < (self._expected - f.seq) & 0xFF < 128:
+            pass  # a late frame (a retransmission whose original was lost and already counted as lost)
+        else:
+            if self._expected is not None:
+                self.lost += (f.seq - self._expected) & 0xFF
+            self._expected = (f.seq + 1) & 0xFF
+        reply = self._dispatch(f)
+        if f.type in P.COMMANDS:
+            self._last_command = (f.seq, f.type, reply)
+        return reply
+
+    def _dispatch(self, f: P.Frame) -> bytes:
         T = P.MsgType
         try:
             if f.type == T.HELLO:
@@ -196,8 +243,8 @@ class EmulatedDevice:
                 return b""  # setpoints are not acknowledged one by one (STATUS counts them)
             if f.type == T.CONFIGURE:
                 cfg = P.Config.decode(f.payload)
-                if cfg.microsteps not in (1, 2, 4, 8, 16, 32, 64, 128, 256) or cfg.max_speed <= 0 or cfg.max_accel <= 0:
-                    return self._nack(f, P.NackReason.BAD_LENGTH)
+                if cfg.problems():
+                    return self._nack(f, P.NackReason.BAD_VALUE)
                 self.config = cfg
                 self.configured = True
                 pos = [p * self.step_angle for p in self.positions]
@@ -231,6 +278,8 @@ class EmulatedDevice:
                 return self._ack(f)
         except P.ProtocolError:
             return self._nack(f, P.NackReason.BAD_LENGTH)
+        except Exception:  # whatever a frame triggers, the device answers and lives on
+            return self._nack(f, P.NackReason.BAD_VALUE)
         return self._nack(f, P.NackReason.UNKNOWN_TYPE)
 
 
@@ -319,18 +368,27 @@ class Emulator:
         f = self.faults
         if f.delay:
             time.sleep(f.delay)
-        if not (f.drop or f.corrupt):
+        return self._damage(data, f.drop, f.corrupt)
+
+    def _damage(self, data: bytes, drop: float, corrupt: float) -> bytes:
+        if not (drop or corrupt):
             return data
         out = bytearray()
         for b in data:
-            if f.drop and self._rng.random() < f.drop:
+            if drop and self._rng.random() < drop:
                 self.bytes_dropped += 1
                 continue
-            if f.corrupt and self._rng.random() < f.corrupt:
+            if corrupt and self._rng.random() < corrupt:
                 b ^= 1 << self._rng.randrange(8)
                 self.bytes_corrupted += 1
             out.append(b)
         return bytes(out)
+
+    def _reply(self, data: bytes) -> bytes:
+        """What reaches the host of the device's reply (device -> host faults)."""
+        if not data:
+            return data
+        return self._damage(self.device.receive(data), self.faults.tx_drop, self.faults.tx_corrupt)
 
     def _pty_loop(self) -> None:
         while not self._stop.is_set():
@@ -341,7 +399,7 @@ class Emulator:
                 data = os.read(self._master, 4096)
             except OSError:
                 break
-            reply = self.device.receive(self._inject(data))
+            reply = self._reply(self._inject(data))
             if reply:
                 os.write(self._master, reply)
 
@@ -367,7 +425,7 @@ class Emulator:
                         break
                     if not data:
                         break
-                    reply = self.device.receive(self._inject(data))
+                    reply = self._reply(self._inject(data))
                     if reply:
                         try:
                             conn.sendall(reply)

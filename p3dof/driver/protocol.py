@@ -10,6 +10,7 @@ a setpoint (3 x int16 microsteps) is a 13-byte frame: 886 frames/s at 115200 bau
 
 from __future__ import annotations
 
+import binascii
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -55,6 +56,7 @@ class NackReason(IntEnum):
     NOT_ENABLED = 5
     VERSION_MISMATCH = 6
     NOT_CONFIGURED = 7
+    BAD_VALUE = 8
 
 
 class Flags(IntEnum):
@@ -71,27 +73,28 @@ class Capability(IntEnum):
     SOFT_LIMITS = 0x02
     WATCHDOG = 0x04
     HOMING = 0x08
+    RETRANSMIT = 0x10  # a repeated command (same SEQ and TYPE as the last one) is re-answered, not re-run
+
+
+COMMANDS = frozenset(
+    {
+        MsgType.HELLO,
+        MsgType.ENABLE,
+        MsgType.DISABLE,
+        MsgType.HOME,
+        MsgType.PARK,
+        MsgType.ESTOP,
+        MsgType.CONFIGURE,
+        MsgType.RESET_ESTOP,
+    }
+)
+"""Host -> device messages that are answered (ACK/NACK or HELLO_REPLY) and retried on timeout."""
 
 
 # --------------------------------------------------------------------------- CRC
-def _crc_table() -> list[int]:
-    table = []
-    for b in range(256):
-        c = b << 8
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
-        table.append(c & 0xFFFF)
-    return table
-
-
-_TABLE = _crc_table()
-
-
 def crc16(data: bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE (check value of b"123456789" is 0x29B1)."""
-    for b in data:
-        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
-    return crc
+    """CRC-16/CCITT-FALSE (check value of b"123456789" is 0x29B1): ``binascii.crc_hqx`` (in C)."""
+    return binascii.crc_hqx(data, crc)
 
 
 # ------------------------------------------------------------------------- frames
@@ -103,11 +106,13 @@ class Frame:
 
 
 def encode_frame(msg_type: int, seq: int, payload: bytes = b"") -> bytes:
-    if not 0 <= seq <= 255:
-        raise ProtocolError(f"seq must be 0..255, got {seq}")
+    if not (isinstance(seq, int) and 0 <= seq <= 255):
+        raise ProtocolError(f"seq must be 0..255, got {seq!r}")
+    if not (isinstance(msg_type, int) and 0 <= msg_type <= 255):
+        raise ProtocolError(f"type must be 0..255, got {msg_type!r}")
     if len(payload) > MAX_PAYLOAD:
         raise ProtocolError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
-    body = bytes([len(payload), int(msg_type) & 0xFF, seq]) + payload
+    body = bytes([len(payload), int(msg_type), seq]) + bytes(payload)
     return SYNC + body + struct.pack("<H", crc16(body))
 
 
@@ -178,6 +183,30 @@ def _unpack(st: struct.Struct, payload: bytes, what: str) -> tuple[Any, ...]:
     return st.unpack(payload)
 
 
+def _pack(st: struct.Struct, what: str, *values: Any) -> bytes:
+    """``st.pack`` that raises :class:`ProtocolError` (naming the message) for a value that is not an
+    integer of the field's range (NaN, inf, too large, wrong type)."""
+    try:
+        return st.pack(*values)
+    except (struct.error, TypeError, ValueError, OverflowError) as e:
+        raise ProtocolError(f"{what}: cannot encode {values!r}: {e}") from None
+
+
+def decode_ack(payload: bytes) -> tuple[int, int]:
+    """ACK payload -> (SEQ, TYPE) of the acknowledged command; :class:`ProtocolError` if malformed."""
+    seq, typ = _unpack(ACK, payload, "ACK")
+    return int(seq), int(typ)
+
+
+def decode_nack(payload: bytes) -> tuple[int, int, NackReason]:
+    """NACK payload -> (SEQ, TYPE, reason); :class:`ProtocolError` if malformed or the reason unknown."""
+    seq, typ, reason = _unpack(NACK, payload, "NACK")
+    try:
+        return int(seq), int(typ), NackReason(reason)
+    except ValueError:
+        raise ProtocolError(f"NACK with unknown reason {reason}") from None
+
+
 def pack_setpoint(steps: object) -> bytes:
     """SETPOINT payload: three int16 microstep counts.
 
@@ -190,7 +219,7 @@ def pack_setpoint(steps: object) -> bytes:
         raise ProtocolError(f"setpoint must be 3 int16 step counts, got {steps!r}") from None
     if len(s) != 3 or not all(-32768 <= x <= 32767 for x in s):
         raise ProtocolError(f"setpoint must be 3 int16 step counts, got {steps!r}")
-    return SETPOINT.pack(*s)
+    return _pack(SETPOINT, "SETPOINT", *s)
 
 
 def encode_setpoint(seq: int, steps: object) -> bytes:
@@ -223,8 +252,36 @@ class Config:
     max_accel: int = 8000
     watchdog_ms: int = 500
 
+    def problems(self) -> list[str]:
+        """What is wrong with these values (empty when valid); a device NACKs such a CONFIGURE with
+        ``BAD_VALUE``."""
+        out = []
+        ints = all(isinstance(v, int) and not isinstance(v, bool) for v in self.as_tuple())
+        if not ints:
+            return [f"every field must be an integer, got {self.as_tuple()!r}"]
+        if not 1 <= self.steps_per_rev <= 10000:
+            out.append(f"steps_per_rev {self.steps_per_rev} not in 1..10000")
+        if self.microsteps not in (1, 2, 4, 8, 16, 32, 64, 128):
+            out.append(f"microsteps {self.microsteps} not a power of two in 1..128")
+        if not 1 <= self.soft_limit_steps <= 32767:
+            out.append(f"soft_limit_steps {self.soft_limit_steps} not in 1..32767")
+        if not 1 <= self.max_speed <= 1_000_000:
+            out.append(f"max_speed {self.max_speed} not in 1..1000000 microsteps/s")
+        if not 1 <= self.max_accel <= 100_000_000:
+            out.append(f"max_accel {self.max_accel} not in 1..1e8 microsteps/s^2")
+        if not 0 <= self.watchdog_ms <= 65535:
+            out.append(f"watchdog_ms {self.watchdog_ms} not in 0..65535")
+        return out
+
+    def payload(self) -> bytes:
+        """The CONFIGURE payload; :class:`ProtocolError` for values that are invalid."""
+        bad = self.problems()
+        if bad:
+            raise ProtocolError("CONFIGURE: " + "; ".join(bad))
+        return _pack(CONFIGURE, "CONFIGURE", *self.as_tuple())
+
     def encode(self, seq: int) -> bytes:
-        return encode_frame(MsgType.CONFIGURE, seq, CONFIGURE.pack(*self.as_tuple()))
+        return encode_frame(MsgType.CONFIGURE, seq, self.payload())
 
     def as_tuple(self) -> tuple[int, int, int, int, int, int]:
         return (
@@ -249,9 +306,8 @@ class HelloReply:
     n_motors: int
 
     def encode(self, seq: int) -> bytes:
-        return encode_frame(
-            MsgType.HELLO_REPLY, seq, HELLO_REPLY.pack(self.protocol, *self.firmware, self.capabilities, self.n_motors)
-        )
+        payload = _pack(HELLO_REPLY, "HELLO_REPLY", self.protocol, *self.firmware, self.capabilities, self.n_motors)
+        return encode_frame(MsgType.HELLO_REPLY, seq, payload)
 
     @classmethod
     def decode(cls, payload: bytes) -> HelloReply:
@@ -275,7 +331,9 @@ class Status:
         return bool(self.flags & flag)
 
     def payload(self) -> bytes:
-        return STATUS.pack(
+        return _pack(
+            STATUS,
+            "STATUS",
             *self.positions,
             *self.targets,
             self.flags,

@@ -101,7 +101,7 @@ def forward(engine: str, motor_angles: ArrayLike, geometry: PlatformGeometry = T
         return EngineFK(
             engine, sol.motor_angles, sol.knee_angles, sol.pose, sol.ball_points, sol.residual, sol.iterations
         )
-    m = cls.from_geometry(geometry)  # type: ignore[attr-defined]
+    m = cls.from_geometry(geometry)
     q = m.assemble(sol.motor_angles)
     return EngineFK(
         engine,

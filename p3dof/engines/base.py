@@ -11,15 +11,19 @@ from __future__ import annotations
 import abc
 import math
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..description import BALL_JOINTS, KNEE_JOINTS, MOTOR_JOINTS, PASSIVE_JOINTS
+from ..description import BALL_JOINTS, KNEE_JOINTS, MOTOR_JOINTS, PASSIVE_JOINTS, generate_urdf
 from ..exceptions import AssemblyError, DescriptionError, InvalidInputError
 from ..geometry import PlatformGeometry
 from ..values import Pose, euler_zyx, rotation_zyx
-from .constraints import LoopConstraint
+from .constraints import LoopConstraint, read_urdf_text
+
+E = TypeVar("E", bound="EngineModel")
 
 __all__ = ["EngineModel", "gauss_newton", "joint_configuration", "pose_from_homogeneous"]
 
@@ -120,6 +124,20 @@ class EngineModel(abc.ABC):
         self.joint_names: list[str] = []
         self.nq = 0
         self.motor_idx = self.knee_idx = self.ball_idx = self.passive_idx = np.zeros(0, dtype=int)
+
+    @classmethod
+    def from_geometry(cls: type[E], geometry: PlatformGeometry) -> E:
+        """Model of the URDF generated for ``geometry``."""
+        return cls(generate_urdf(geometry), geometry)  # type: ignore[call-arg]
+
+    @classmethod
+    def from_urdf(cls: type[E], text_or_path: str | Path, geometry: PlatformGeometry) -> E:
+        """Model of a URDF given as text or a file path, made from ``geometry``.
+
+        Raises:
+            DescriptionError: The file cannot be read, or its loop closures are malformed.
+        """
+        return cls(read_urdf_text(text_or_path), geometry)  # type: ignore[call-arg]
 
     def _index_joints(self, names: list[str], nq: int) -> None:
         self.joint_names = list(names)

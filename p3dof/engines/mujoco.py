@@ -8,17 +8,16 @@ the generator puts inside ``<robot>`` (otherwise MuJoCo fuses the fixed dummy li
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..description import MOTOR_JOINTS, generate_urdf
+from ..description import MOTOR_JOINTS
 from ..exceptions import DescriptionError
 from ..geometry import PlatformGeometry
 from ..values import Pose
 from .base import EngineModel, gauss_newton, pose_from_homogeneous
-from .constraints import parse_constraints, read_urdf_text
+from .constraints import parse_constraints
 
 __all__ = ["MujocoModel", "equality_residual"]
 
@@ -39,7 +38,8 @@ def equality_residual(model: Any, data: Any, q: np.ndarray) -> tuple[np.ndarray,
 
 
 class MujocoModel(EngineModel):
-    """MuJoCo model of the platform. Build it with :meth:`from_geometry` or :meth:`from_urdf`.
+    """MuJoCo model of the platform. Build it with :meth:`~p3dof.engines.base.EngineModel.from_geometry`
+    or :meth:`~p3dof.engines.base.EngineModel.from_urdf`.
 
     Args:
         urdf_text: URDF (with ``<constraint>`` elements) as text.
@@ -82,16 +82,6 @@ class MujocoModel(EngineModel):
             (self.model.site(f"{lp.name}_a").id, self.model.site(f"{lp.name}_b").id) for lp in self.loops
         ]
         self._closure: tuple[Any, Any] | None = None
-
-    @classmethod
-    def from_geometry(cls, geometry: PlatformGeometry) -> MujocoModel:
-        """Model of the URDF generated for ``geometry``."""
-        return cls(generate_urdf(geometry), geometry)
-
-    @classmethod
-    def from_urdf(cls, text_or_path: str | Path, geometry: PlatformGeometry) -> MujocoModel:
-        """Model of a URDF given as text or a file path, made from ``geometry``."""
-        return cls(read_urdf_text(text_or_path), geometry)
 
     def q_index(self, joint: str) -> int:
         return int(self.model.jnt_qposadr[self.model.joint(joint).id])

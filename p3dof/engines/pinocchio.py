@@ -8,17 +8,15 @@ per-loop residuals are read from typed ``PointAnchorConstraintData`` kept beside
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..description import generate_urdf
 from ..exceptions import DescriptionError
 from ..geometry import PlatformGeometry
 from ..values import Pose
 from .base import EngineModel, gauss_newton, pose_from_homogeneous
-from .constraints import parse_constraints, read_urdf_text
+from .constraints import parse_constraints
 
 __all__ = ["PinocchioModel"]
 
@@ -26,7 +24,8 @@ __all__ = ["PinocchioModel"]
 class PinocchioModel(EngineModel):
     """Pinocchio model of the platform with its loop closures.
 
-    Build it with :meth:`from_geometry` or :meth:`from_urdf`.
+    Build it with :meth:`~p3dof.engines.base.EngineModel.from_geometry` or
+    :meth:`~p3dof.engines.base.EngineModel.from_urdf`.
 
     Args:
         urdf_text: URDF (with ``<constraint>`` elements) as text.
@@ -64,16 +63,6 @@ class PinocchioModel(EngineModel):
             self.constraint_datas.append(cm.createData())
         self._index_joints([self.model.names[i] for i in range(1, self.model.njoints)], self.model.nq)
         self.plate_frame = self.frame_id("plate")
-
-    @classmethod
-    def from_geometry(cls, geometry: PlatformGeometry) -> PinocchioModel:
-        """Model of the URDF generated for ``geometry``."""
-        return cls(generate_urdf(geometry), geometry)
-
-    @classmethod
-    def from_urdf(cls, text_or_path: str | Path, geometry: PlatformGeometry) -> PinocchioModel:
-        """Model of a URDF given as text or a file path, made from ``geometry``."""
-        return cls(read_urdf_text(text_or_path), geometry)
 
     # ------------------------------------------------------------------------ helpers
     def frame_id(self, name: str) -> int:
