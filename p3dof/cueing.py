@@ -169,6 +169,27 @@ class Profile:
     platform: PlatformSettings = field(default_factory=PlatformSettings)
 
 
+_RANGES: dict[str, tuple[float, float]] = {
+    # filter frequencies and damping must be positive for stable filters; gains non-negative (signs are
+    # the invert_* flags); tilt and rates physically sensible
+    "gain": (0.0, 100.0),
+    "gain_pitch": (0.0, 100.0),
+    "gain_roll": (0.0, 100.0),
+    "hp_omega_radps": (1e-3, 1e3),
+    "hp_zeta": (1e-3, 100.0),
+    "hp_omega_b_radps": (1e-3, 1e3),
+    "lp_omega_radps": (1e-3, 1e3),
+    "lp_zeta": (1e-3, 100.0),
+    "input_limit_mps2": (1e-3, 1e3),
+    "max_tilt_deg": (0.0, 45.0),
+    "rate_limit_deg_s": (1e-3, 1e3),
+    "rotation_center_height_m": (-2.0, 2.0),
+    "soft_knee": (0.0, 1.0),
+    "soft_margin": (0.0, 1.0),
+    "motor_gain_k": (0.0, 10.0),
+}
+"""Allowed value of each numeric profile key (units in the key names)."""
+
 _SECTIONS = {"heave": HeaveSettings, "tilt": TiltSettings, "rotation": RotationSettings, "platform": PlatformSettings}
 
 
@@ -179,9 +200,17 @@ def load_profile(path: str | Path | None = None) -> Profile:
         InvalidInputError: Unknown section or key (the message lists the valid ones), or a value of
             the wrong type / non-finite.
     """
-    data = tomllib.loads(Path(path or DEFAULT_PROFILE_PATH).read_text())
+    src = Path(path or DEFAULT_PROFILE_PATH)
+    try:
+        data = tomllib.loads(src.read_text())
+    except OSError as e:
+        raise InvalidInputError("profile", str(src), f"cannot read the cueing profile: {e.strerror or e}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise InvalidInputError("profile", str(src), f"not a valid TOML file: {e}") from None
     prof = Profile()
     for sec, content in data.items():
+        if not isinstance(content, dict):
+            raise InvalidInputError(f"{sec}", content, f"must be a [{sec}] table; sections: {', '.join(_SECTIONS)}")
         if sec not in _SECTIONS:
             raise InvalidInputError(f"[{sec}]", sec, f"unknown profile section; valid: {', '.join(_SECTIONS)}")
         obj = getattr(prof, sec)
@@ -197,6 +226,9 @@ def load_profile(path: str | Path | None = None) -> Profile:
                 if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
                     raise InvalidInputError(f"{sec}.{key}", val, "must be a finite number")
                 val = float(val)
+                lo, hi = _RANGES.get(key, (-math.inf, math.inf))
+                if not lo <= val <= hi:
+                    raise InvalidInputError(f"{sec}.{key}", val, f"must be in [{lo:g}, {hi:g}]")
             setattr(obj, key, val)
     p = prof.platform
     if not 0.0 < p.soft_knee < 1.0 - p.soft_margin < 1.0:

@@ -171,3 +171,51 @@ class PassiveJointError(SolverError):
             f"{joint} would need {math.degrees(value):.2f} deg, allowed "
             f"[{math.degrees(lower):.1f}, {math.degrees(upper):.1f}] deg"
         )
+
+
+class DeviceError(P3dofError):
+    """The device refused a command, cannot be opened, or the link failed."""
+
+
+class ProtocolMismatchError(DeviceError):
+    def __init__(self, host: int, device: int, firmware: tuple[int, int, int]) -> None:
+        self.host = host
+        self.device = device
+        super().__init__(
+            f"protocol mismatch: this host speaks p3dof protocol v{host}, the device (firmware "
+            f"{'.'.join(map(str, firmware))}) speaks v{device}; update the firmware or p3dof"
+        )
+
+
+class DeviceTimeout(DeviceError, TimeoutError):
+    """The device did not answer in time (also a ``TimeoutError``)."""
+
+
+class DeviceLostError(DeviceError):
+    """The link stayed down past the grace period: the platform's state is unknown.
+
+    Attributes:
+        since: ``time.monotonic()`` when the link went down.
+        lost_for: How long it has been down [s].
+    """
+
+    def __init__(self, url: str, since: float, lost_for: float) -> None:
+        self.since = since
+        self.lost_for = lost_for
+        super().__init__(f"{url}: device lost for {lost_for:.1f} s; platform state unknown")
+
+
+class TelemetryError(P3dofError):
+    """A telemetry packet or record is malformed (kept: ``reason`` for counting)."""
+
+    def __init__(self, reason: str, detail: str = "") -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+class ProtocolError(P3dofError):
+    """A frame or payload that cannot be encoded/decoded."""
+
+
+class OutputError(P3dofError, OSError):
+    """An output path cannot be created or written (also an ``OSError``)."""

@@ -56,6 +56,8 @@ class PlatformGeometry:
                 raise GeometryError(name, v, "must be finite")
             if fv <= 0.0:
                 raise GeometryError(name, v, "must be positive (metres)")
+            if fv > 100.0:
+                raise GeometryError(name, v, "must be at most 100 m (lengths are in metres)")
             object.__setattr__(self, name, fv)
         az = tuple(float(a) for a in self.azimuths)
         if len(az) != 3 or not all(math.isfinite(a) for a in az):

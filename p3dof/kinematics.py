@@ -278,6 +278,12 @@ class Platform:
         tol: float = 1e-10,
     ) -> IKSolution:
         home = Target()
+        # The edge along the ray from home does not depend on how far beyond it the target lies:
+        # bring a huge target (1e300 is finite) back to a length the bisection resolves.
+        requested = target
+        m = max(abs(target.heave), abs(target.roll) / 5.0, abs(target.pitch) / 5.0)  # [m]; cannot overflow
+        if m > 10.0:  # 100 x (0.1 m or 0.5 rad)
+            target = Target(*(v * (10.0 / m) for v in (target.heave, target.roll, target.pitch)))
         if not self._reachable(home, prev_t1, prev_t2):
             # Home itself is unreachable only for a geometry that should have failed validation.
             raise UnreachableError(0, "rod", float("nan"), 1.0, home)
@@ -295,7 +301,7 @@ class Platform:
                 lo = mid
             else:
                 hi = mid
-        return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, target, saturated=True)
+        return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, requested, saturated=True)
 
     def motor_jacobian(self, target: Target | tuple[float, float, float], eps: float = 1e-6) -> np.ndarray:
         """d(motor angles)/d(heave, roll, pitch) at ``target``, (3, 3) [rad/m, rad/rad, rad/rad].

@@ -13,26 +13,31 @@ parks the platform before returning.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .cueing import MotionCueing, Profile, load_profile
-from .exceptions import InvalidInputError
+from .exceptions import DeviceLostError, InvalidInputError, P3dofError
 from .kinematics import Platform
 from .limits import MotorLimits
 from .motor import StepperBank, StepperSettings
+from .outputs import CsvStream
 from .sinks import SimulatedMotors, Sink
 from .telemetry.base import Source
 from .telemetry.sample import GameState, TelemetrySample
 from .values import Target
 from .workspace import WorkspaceLimiter
 
-__all__ = ["GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study"]
+log = logging.getLogger("p3dof.pipeline")
+
+__all__ = ["MOTORS_COLUMNS", "GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study"]
 
 # one recorded row per tick, by name: (column, width)
 _COLUMNS: tuple[tuple[str, int], ...] = (
@@ -46,6 +51,17 @@ _COLUMNS: tuple[tuple[str, int], ...] = (
     ("active", 1),
 )
 _WIDTH = sum(w for _, w in _COLUMNS)
+
+
+MOTORS_COLUMNS = (
+    "t_s",
+    *(f"{kind}{n}_rad" for kind in ("desired", "commanded", "actual") for n in (1, 2, 3)),
+    "target_heave_m",
+    "target_roll_rad",
+    "target_pitch_rad",
+    "telemetry_active",
+)
+"""Columns of ``motors.csv`` (one row per control tick, SI units)."""
 
 
 def command_law(
@@ -68,6 +84,8 @@ class RunSummary:
         samples_rejected: Telemetry samples rejected.
         samples_saturated: Ticks whose target the soft limit compressed (inside the soft-limit zone).
         limit_violations, rate_violations: Commands beyond a limit (must be 0).
+        solver_failures: Solver steps that failed (the previous angles were held).
+        device_lost_at_s: Session time the device was lost for good (the run ended there), or None.
         watchdog_trips, overruns: Telemetry losses; late ticks.
         latency_ms_p50, latency_ms_p99: Tick latency [ms].
         sim_time_s, wall_time_s, real_time_factor: Session time, wall time and their ratio.
@@ -105,6 +123,8 @@ class RunSummary:
     device: dict[str, Any] = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
     interrupted: bool = False
+    solver_failures: int = 0
+    device_lost_at_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
@@ -160,6 +180,10 @@ class Pipeline:
         platform: Geometry/kinematics (default Table I).
         rate: Control rate [Hz] (1-5000).
         watchdog_timeout: No valid telemetry for this long [s] -> ease home.
+        notice: Called with a line of text every ``notice_interval`` s while a live source has
+            delivered nothing (the CLI prints it); ``None`` logs nothing.
+        stream: If given, every tick's row (:data:`MOTORS_COLUMNS`) is written to it as the run goes
+            (``motors.csv``: a crash or SIGKILL loses about a second at most).
         limits: Motor limits for the solver, this pipeline and the sink (default: from the geometry
             and the motor figures).
         max_rate: Shortcut: replaces ``limits.rate`` [rad/s].
@@ -179,6 +203,9 @@ class Pipeline:
         limits: MotorLimits | None = None,
         max_rate: float | None = None,
         record: bool = True,
+        notice: Callable[[str], None] | None = None,
+        notice_interval: float = 3.0,
+        stream: CsvStream | None = None,
     ) -> None:
         from .solving import load_solvers
 
@@ -208,6 +235,10 @@ class Pipeline:
         self.dt = 1.0 / self.rate
         self.watchdog_timeout = float(watchdog_timeout)
         self.record = record
+        self.notice = notice
+        self.notice_interval = notice_interval
+        self.stream = stream
+        self._next_notice = notice_interval
         self._rows: list[tuple[float, ...]] = []
         self._reset_state()
 
@@ -235,7 +266,9 @@ class Pipeline:
             "rate_violations": 0,
             "overruns": 0,
             "watchdog_trips": 0,
+            "solver_failures": 0,
         }
+        self.device_lost_at: float | None = None
         self._lat: list[float] = []
         self._was_active = False
 
@@ -262,6 +295,8 @@ class Pipeline:
         self._was_active = active
         self._command(target, now)
         self._lat.append(time.perf_counter() - t0)
+        if self.stream is not None:
+            self.stream.write((now, *self._desired, *self.commanded, *self.actual, *target.as_array(), int(active)))
         if self.record:
             tel = (*s.accel, *s.angular_velocity) if s is not None else (0.0,) * 6
             self._rows.append(
@@ -278,8 +313,12 @@ class Pipeline:
             )
 
     def _command(self, target: Target, now: float) -> None:
-        res = self.solver.step(target, self.dt)
-        self._desired = res.motor_angles
+        try:
+            self._desired = self.solver.step(target, self.dt).motor_angles
+        except P3dofError as e:  # a failed step keeps the last desired angles; the next one works
+            self.counters["solver_failures"] += 1
+            if self.counters["solver_failures"] <= 3 or self.counters["solver_failures"] % 1000 == 0:
+                log.warning("t=%.3f s: solver step failed (%s); holding", now, e)
         prev = self.commanded
         cmd = command_law(self._desired, self.actual, prev, self.k, self.limits, self.dt)
         # independent check of what leaves the pipeline
@@ -298,25 +337,39 @@ class Pipeline:
         total = self.source.duration if duration is None else duration
         n = math.floor(total * self.rate + 1e-9) + 1
         wall0 = time.perf_counter()
-        self.source.open()
-        self.sink.open(self.limits)
         bar = _progress_bar(n) if progress else None
+        interrupted = False
         try:
+            self.source.open()
+            self.sink.open(self.limits)
             for k in range(n):
                 self.tick(k * self.dt)
                 if bar is not None:
                     bar.update(1)
+        except KeyboardInterrupt:  # Ctrl-C / SIGTERM: stop, report what ran
+            interrupted = True
         finally:
             if bar is not None:
                 bar.close()
             self.sink.close()
             self.source.close()
-        return self._report(time.perf_counter() - wall0, n * self.dt)
+        rep = self._report(time.perf_counter() - wall0, self.counters["ticks"] * self.dt)
+        rep.summary.interrupted = interrupted
+        return rep
 
     def run_realtime(self, duration: float | None = None, park_timeout: float = 10.0) -> RunReport:
-        """On the monotonic clock; Ctrl-C (KeyboardInterrupt) parks the platform and returns."""
-        self.source.open()
-        self.sink.open(self.limits)
+        """On the monotonic clock; Ctrl-C (KeyboardInterrupt) parks the platform and returns.
+
+        Raises:
+            P3dofError: The source or the sink cannot be opened (both are closed again).
+        """
+        try:
+            self.source.open()
+            self.sink.open(self.limits)
+        except BaseException:
+            self.sink.close()
+            self.source.close()
+            raise
         wall0 = time.monotonic()
         k = 0
         interrupted = False
@@ -330,18 +383,32 @@ class Pipeline:
                     self.counters["overruns"] += 1
                     k = math.floor((now - wall0) / self.dt)  # skip ahead, do not bunch ticks
                 self.tick(k * self.dt)
+                self._wait_notice(k)
                 k += 1
         except KeyboardInterrupt:
             interrupted = True
+        except DeviceLostError as e:  # nothing more can be commanded; the state of the rig is unknown
+            self.device_lost_at = k * self.dt
+            log.error("device lost at t = %.2f s: %s", self.device_lost_at, e)
         finally:
             try:
-                self.park(k, wall0, park_timeout)
+                if self.device_lost_at is None:
+                    self.park(k, wall0, park_timeout)
             finally:
                 self.sink.close()
                 self.source.close()
         rep = self._report(time.monotonic() - wall0, k * self.dt)
         rep.summary.interrupted = interrupted
         return rep
+
+    def _wait_notice(self, k: int) -> None:
+        """Say so every ``notice_interval`` s while a live source has delivered nothing."""
+        if self.source.replay or self.notice is None:
+            return
+        t = k * self.dt
+        if self.source.stats.accepted == 0 and t >= self._next_notice:
+            self.notice(f"waiting for {self.source.description} ... ({t:.0f} s, nothing received yet)")
+            self._next_notice = t + self.notice_interval
 
     def park(self, k: int = 0, wall0: float | None = None, timeout: float = 10.0, realtime: bool = True) -> bool:
         """Ease the platform home within the rate limits; True when the motors are home."""
@@ -384,6 +451,8 @@ class Pipeline:
             real_time_factor=sim_time / wall if wall > 0 else math.inf,
             motor_gain_k=self.k,
             device=self.sink.stats(),
+            solver_failures=c["solver_failures"],
+            device_lost_at_s=self.device_lost_at,
         )
         rep = RunReport.from_rows(self._rows, summary)
         if len(rep.t):

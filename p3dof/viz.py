@@ -129,23 +129,21 @@ def _save(fig: Any, path: str | Path, plt: Any) -> Path:
     return out
 
 
-def write_outputs(report: RunReport, out_dir: str | Path, limit: float, k: float) -> list[Path]:
-    """motors.csv (full float64 precision), fig7_motor_angles.png, fig8_desired_vs_actual.png, cueing.png."""
-    import csv
+def write_outputs(
+    report: RunReport, out_dir: str | Path, limit: float, k: float, motors_csv: bool = True
+) -> list[Path]:
+    """motors.csv (full float64 precision; skipped with ``motors_csv=False`` when the run streamed
+    it), fig7_motor_angles.png, fig8_desired_vs_actual.png, cueing.png."""
+    from .outputs import CsvStream
+    from .pipeline import MOTORS_COLUMNS
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     csv_path = out / "motors.csv"
-    header = ["t_s"]
-    for kind in ("desired", "commanded", "actual"):
-        header += [f"{kind}{n}_rad" for n in (1, 2, 3)]
-    header += ["target_heave_m", "target_roll_rad", "target_pitch_rad", "telemetry_active"]
-    with open(csv_path, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(header)
-        for i in range(len(report.t)):
-            vals = (report.t[i], *report.desired[i], *report.commanded[i], *report.actual[i], *report.target[i])
-            w.writerow([repr(float(x)) for x in vals] + [int(report.active[i])])
+    if motors_csv:
+        with CsvStream(csv_path, MOTORS_COLUMNS) as w:
+            for i in range(len(report.t)):
+                vals = (report.t[i], *report.desired[i], *report.commanded[i], *report.actual[i], *report.target[i])
+                w.write([float(x) for x in vals] + [int(report.active[i])])
     return [
         csv_path,
         plot_motor_angles(report, out / "fig7_motor_angles.png", limit),

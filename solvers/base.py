@@ -26,7 +26,7 @@ import numpy as np
 import p3dof
 from p3dof.description import JOINT_NAMES, KNEE_Q, MOTOR_Q
 from p3dof.engines.pinocchio import PinocchioModel
-from p3dof.exceptions import InvalidInputError, InvalidOptionError, PassiveJointError
+from p3dof.exceptions import InvalidInputError, InvalidOptionError, P3dofError, PassiveJointError, SolverError
 from p3dof.limits import MOTOR_34HS59, MotorLimits
 from p3dof.values import Pose, Target, euler_zyx
 
@@ -113,6 +113,8 @@ class Result:
         pose: Achieved plate pose.
         passive: Passive joints outside their ranges (empty when all are fine).
         warnings: Human-readable notes (the passive violations, an unreachable target).
+        fallback: ``""`` normally; ``"shortened"`` if the full step would have folded the mechanism
+            (or failed to assemble) and a shorter one was taken; ``"held"`` if the motors held still.
     """
 
     motor_angles: np.ndarray
@@ -127,6 +129,7 @@ class Result:
     pose: Pose
     passive: tuple[PassiveViolation, ...] = ()
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    fallback: str = ""
 
     @property
     def passive_ok(self) -> bool:
@@ -139,7 +142,7 @@ class Result:
 
     @property
     def task_error_norm(self) -> float:
-        return float(np.linalg.norm(self.task_error))
+        return math.hypot(*(float(x) for x in self.task_error))
 
     def limited_kinds(self, kind: LimitKind) -> tuple[int, ...]:
         """Motors (1-based) on which limit ``kind`` was active."""
@@ -159,7 +162,12 @@ class Solver(abc.ABC):
         max_iterations: Iteration cap of :meth:`solve`.
         knee_range: Allowed knee angles (lower, upper) [rad].
         max_misalignment: Allowed rod-end misalignment [rad].
-        strict_passive: Raise :class:`p3dof.PassiveJointError` instead of flagging.
+        strict_passive: Shortcut for ``passive="raise"``.
+        passive: What a step does when it would take a passive joint out of its range (a knee
+            beyond ``knee_range``, a rod end misaligned beyond ``max_misalignment``: a folded or
+            misassembled mechanism): ``"reject"`` (default) shortens the step or holds, so the state
+            never enters such a pose from a valid one; ``"warn"`` accepts it and flags it in the
+            result; ``"raise"`` raises :class:`p3dof.PassiveJointError` (the state is unchanged).
         **options: Backend options (see each backend's ``OPTIONS``).
     """
 
@@ -178,6 +186,7 @@ class Solver(abc.ABC):
         knee_range: tuple[float, float] = (math.radians(20.0), math.radians(160.0)),
         max_misalignment: float = math.radians(45.0),
         strict_passive: bool = False,
+        passive: str = "reject",
         **options: Any,
     ) -> None:
         self.platform = platform if platform is not None else p3dof.Platform()
@@ -192,6 +201,7 @@ class Solver(abc.ABC):
                 "knee_range",
                 "max_misalignment",
                 "strict_passive",
+                "passive",
                 *self.OPTIONS,
             ]
         )
@@ -216,7 +226,11 @@ class Solver(abc.ABC):
         self.max_iterations = int(max_iterations)
         self.knee_range = (float(knee_range[0]), float(knee_range[1]))
         self.max_misalignment = float(max_misalignment)
-        self.strict_passive = bool(strict_passive)
+        if passive not in ("reject", "warn", "raise"):
+            raise InvalidOptionError(
+                self.name, "passive", ["reject", "warn", "raise"], f"unknown value {passive!r} for"
+            )
+        self.passive = "raise" if strict_passive else passive
         self.joint_names = JOINT_NAMES
         self._referee = PinocchioModel.from_geometry(g)
         self._q = self._referee.home_configuration()
@@ -286,20 +300,35 @@ class Solver(abc.ABC):
         """One differential-IK step of ``dt`` [s] towards ``target``.
 
         Never leaves the motor limits and never moves a motor more than ``max_rate * dt`` (nor
-        changes its velocity by more than ``max_accel * dt``, if set).
+        changes its velocity by more than ``max_accel * dt``, if set), exactly. A step is a
+        transaction: the new state is committed only if it is assembled and valid (passive joints
+        in range); a step that would fold the mechanism is shortened, or the motors hold.
+
+        Raises:
+            InvalidInputError: A malformed target or ``dt``.
+            SolverError: The backend failed (:class:`~p3dof.exceptions.QPError`,
+                :class:`~p3dof.exceptions.AssemblyError`, ...); the state is unchanged, so the next
+                valid step works.
         """
         target = coerce_target(target)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise InvalidInputError("dt", dt, "must be a positive finite time step [s]")
         lo, hi = self._motor_bounds(dt)
         t0 = time.perf_counter()
-        q, iters = self._propose(target, dt, lo, hi)
-        q, limited = self._safety(q, dt)
+        try:
+            q, iters = self._propose(target, dt, lo, hi)
+        except P3dofError:
+            self._on_reset()  # the backend's own state back to the committed one
+            raise
+        except Exception as e:  # a library error (osqp, numpy) never escapes the error tree
+            self._on_reset()
+            raise SolverError(f"{self.name}: backend failed: {type(e).__name__}: {e}") from e
+        q, limited, note = self._safety(q, dt)
         elapsed = time.perf_counter() - t0
         self._v = (q[MOTOR_Q] - self._q[MOTOR_Q]) / dt
         self._q = q
         self._on_reset()
-        return self._result(target, iters, elapsed, limited)
+        return self._result(target, iters, elapsed, limited, note)
 
     def solve(self, target: object, previous: object = None) -> Result:
         """Full IK: iterate from the current state (or ``previous``) to convergence.
@@ -316,13 +345,20 @@ class Solver(abc.ABC):
         limited: tuple[ActiveLimit, ...] = ()
         for _ in range(self.max_iterations):
             lo, hi = self._motor_bounds(math.inf)
-            q, n = self._propose(target, math.inf, lo, hi)
-            q, limited = self._safety(q, math.inf)
+            try:
+                q, n = self._propose(target, math.inf, lo, hi)
+            except P3dofError:
+                self._on_reset()
+                raise
+            except Exception as e:
+                self._on_reset()
+                raise SolverError(f"{self.name}: backend failed: {type(e).__name__}: {e}") from e
+            q, limited, _ = self._safety(q, math.inf)
             iters += max(1, n)
             moved = float(np.max(np.abs(q - self._q)))
             self._q = q
             self._on_reset()
-            if np.linalg.norm(self._task_error(q, target)) <= self.tol or moved < 1e-14:
+            if math.hypot(*self._task_error(q, target)) <= self.tol or moved < 1e-14:
                 break
         self._v = np.zeros(3)
         return self._result(target, iters, time.perf_counter() - t0, limited)
@@ -334,23 +370,72 @@ class Solver(abc.ABC):
         lo, hi = self.limits.bounds(m, dt, self._v)
         return lo - m, hi - m
 
-    def _safety(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, tuple[ActiveLimit, ...]]:
+    def _safety(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, tuple[ActiveLimit, ...], str]:
+        """Clamp the motors (:meth:`MotorLimits.clamp`), close the loops, and accept the result only
+        if it is assembled and its passive joints are in range (unless the current state is not
+        either). Otherwise the motor move is halved (from the current, valid state) until it is,
+        down to holding still. Returns (q, active limits, note: "" | "shortened" | "held")."""
         q = np.array(q, float)
         m0 = self._q[MOTOR_Q]
         if not np.isfinite(q).all():
             q = self._q.copy()  # a backend failure never reaches the motors
         c = self.limits.clamp(q[MOTOR_Q], m0, dt, self._v)
         q[MOTOR_Q] = c.angles
-        q = self._project(q)
+        note = ""
+        good = self._assembled(q, first=True, require_valid=self.passive == "reject")
+        if good is not None and self.passive == "raise":
+            bad = self._passive_violations(good, self._referee.plate_pose(good))
+            if bad:
+                v = bad[0]
+                raise PassiveJointError(v.joint, v.value, v.lower, v.upper)
+        if good is None:
+            was_ok = not self._passive_violations(self._q, self._referee.plate_pose(self._q))
+            d = c.angles - m0
+            for frac in (0.5, 0.25, 0.125, 0.0625):
+                trial = self._q.copy()
+                trial[MOTOR_Q] = m0 + frac * d
+                good = self._assembled(trial, first=False, require_valid=was_ok and self.passive == "reject")
+                if good is not None:
+                    note = "shortened"
+                    break
+            else:
+                good, note = self._q.copy(), "held"
+        q = good
+        m = q[MOTOR_Q]
         limited = []
         for n in range(3):
-            if c.position[n]:
+            if abs(m[n]) >= self.limits.position:
                 limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
-            if c.rate[n]:
+            if note == "" and c.rate[n]:
                 limited.append(ActiveLimit(n + 1, LimitKind.RATE))
-            elif c.accel[n]:
+            elif note == "" and c.accel[n]:
                 limited.append(ActiveLimit(n + 1, LimitKind.ACCEL))
-        return q, tuple(limited)
+        return q, tuple(limited), note
+
+    def _assembled(self, q: np.ndarray, first: bool, require_valid: bool = True) -> np.ndarray | None:
+        """q with the loops closed for its motor angles, or None if that fails or (with
+        ``require_valid``) folds the mechanism. The backend's projection first (warm-started from
+        q), then the referee from the current, valid state."""
+        out = None
+        if first:
+            try:
+                out = self._project(q)
+            except P3dofError:
+                out = None
+        if out is None:
+            try:
+                start = self._q.copy()
+                start[MOTOR_Q] = q[MOTOR_Q]
+                out = self._referee.close_loops(start)
+            except P3dofError:
+                return None
+        if not np.isfinite(out).all():
+            return None
+        if require_valid and self._passive_violations(out, self._referee.plate_pose(out)):
+            was_ok = not self._passive_violations(self._q, self._referee.plate_pose(self._q))
+            if was_ok:
+                return None
+        return out
 
     def _task_error(self, q: np.ndarray, target: Target) -> np.ndarray:
         T = self._referee.frame_placement(q, "plate")
@@ -368,19 +453,22 @@ class Solver(abc.ABC):
                 out.append(PassiveViolation(f"rod_end{n + 1}", float(mis[n]), 0.0, self.max_misalignment))
         return out
 
-    def _result(self, target: Target, iters: int, elapsed: float, limited: tuple[ActiveLimit, ...]) -> Result:
+    def _result(
+        self, target: Target, iters: int, elapsed: float, limited: tuple[ActiveLimit, ...], note: str = ""
+    ) -> Result:
         q = self._q.copy()
         pose, res = self._referee.evaluate(q)
         err = np.array([pose.heave - target.heave, pose.roll - target.roll, pose.pitch - target.pitch])
         closure = float(np.max(np.abs(res)))
         passive = self._passive_violations(q, pose)
-        if passive and self.strict_passive:
-            v = passive[0]
-            raise PassiveJointError(v.joint, v.value, v.lower, v.upper)
         warnings = [str(v) for v in passive]
-        converged = float(np.linalg.norm(err)) <= self.tol
+        converged = bool(np.max(np.abs(err)) <= self.tol) and math.hypot(*err) <= self.tol  # no overflow
         if not converged and any(a.kind == LimitKind.POSITION for a in limited):
             warnings.append("target out of reach: saturated at the motor limits")
+        if note == "shortened":
+            warnings.append("step shortened: the full step would fold the mechanism or not assemble")
+        elif note == "held":
+            warnings.append("motors held: no valid assembly towards the target from here")
         return Result(
             motor_angles=q[MOTOR_Q].copy(),
             q=q,
@@ -394,4 +482,5 @@ class Solver(abc.ABC):
             pose=pose,
             passive=tuple(passive),
             warnings=tuple(warnings),
+            fallback=note,
         )

@@ -26,7 +26,7 @@ from p3dof.exceptions import InvalidOptionError, QPError
 from p3dof.values import Target
 
 from .base import Solver
-from .task import task_error, task_jacobian
+from .task import clip_task_error, task_error, task_jacobian
 
 _FILTERS_SET = False
 
@@ -66,6 +66,7 @@ def _make_task_class() -> tuple[Any, Any]:
             self.body = model.body("plate").id
             self.home_height = home_height
             self.target = Target()
+            self.clip = True  # bounded error for far targets (False: the exact error, for checks)
             self._jp = np.zeros((3, model.nv))
             self._jr = np.zeros((3, model.nv))
 
@@ -75,7 +76,8 @@ def _make_task_class() -> tuple[Any, Any]:
         def compute_error(self, configuration: Any) -> np.ndarray:
             d = configuration.data
             R = d.xmat[self.body].reshape(3, 3)
-            return task_error(R, d.xpos[self.body][2], self.home_height, self.target)
+            e = task_error(R, d.xpos[self.body][2], self.home_height, self.target)
+            return clip_task_error(e) if self.clip else e
 
         def compute_jacobian(self, configuration: Any) -> np.ndarray:
             m, d = configuration.model, configuration.data
@@ -162,6 +164,10 @@ class MinkSolver(Solver):
             )
         except mink.NoSolutionFound as e:
             raise QPError(f"mink/{self.options['qp_solver']}", str(e)) from None
+        except Exception as e:  # osqp / qpsolvers / mink errors stay inside the error tree
+            raise QPError(f"mink/{self.options['qp_solver']}", f"{type(e).__name__}: {e}") from None
+        if not np.isfinite(v).all():
+            raise QPError(f"mink/{self.options['qp_solver']}", "non-finite velocity")
         return self.cfg.integrate(v, step_dt), 1
 
     def _project(self, q: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from p3dof.description import MOTOR_Q
 from p3dof.values import Target
 
 from .base import Solver
-from .task import PinocchioTask
+from .task import PinocchioTask, clip_task_error
 
 
 class NewtonSolver(Solver):
@@ -28,6 +28,7 @@ class NewtonSolver(Solver):
     def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         q = self._q
         e, Jt, r, Jc = self.task.evaluate(q, target)
+        e = clip_task_error(e)  # a target far out of reach gives bounded, finite QP data
         w = float(self.options["closure_weight"])
         J = np.vstack([Jt, w * Jc])
         f = np.r_[e, w * r]

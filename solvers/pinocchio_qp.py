@@ -23,7 +23,7 @@ from p3dof.exceptions import QPError
 from p3dof.values import Target
 
 from .base import Solver
-from .task import PinocchioTask
+from .task import PinocchioTask, clip_task_error
 
 
 class PinocchioQPSolver(Solver):
@@ -73,6 +73,7 @@ class PinocchioQPSolver(Solver):
     def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         q = self._q
         e, Jt, r, Jc = self.task.evaluate(q, target)
+        e = clip_task_error(e)  # a target far out of reach gives bounded, finite QP data
         H = Jt.T @ self._W @ Jt + self.options["damping"] * np.eye(self.nv)
         c = Jt.T @ self._W @ e
         Ad = np.vstack([Jc, np.eye(self.nv)])
@@ -80,6 +81,9 @@ class PinocchioQPSolver(Solver):
         ub = np.minimum(self._pos_hi - q, 1.0)
         lb[MOTOR_Q] = lo
         ub[MOTOR_Q] = hi
+        data = (H, c, Ad, r, lb, ub)
+        if not all(np.isfinite(x).all() for x in data):
+            raise QPError("osqp", "non-finite QP data (the state or the target is not finite)")
         self.qp.update(
             Px=H[self._P_rows, self._P_cols][self._P_perm],
             Ax=Ad[self._A_rows, self._A_cols][self._A_perm],
@@ -88,10 +92,14 @@ class PinocchioQPSolver(Solver):
             u=np.r_[-r, ub],
         )
         res = self.qp.solve(raise_error=False)
-        if res.info.status_val not in (1, 2):  # solved, solved inaccurate
-            raise QPError("osqp", res.info.status)
+        if res.info.status_val not in (1, 2) or not np.isfinite(res.x).all():  # solved, solved inaccurate
+            self._cold_start()  # a failed solve must not poison the next warm start
+            raise QPError("osqp", str(res.info.status))
         self.last_qp_iterations = res.info.iter
         return q + res.x, 1
+
+    def _cold_start(self) -> None:
+        self.qp.warm_start(x=np.zeros(self.nv), y=np.zeros(self.nc + self.nv))
 
 
 def _csc_order(M: Any, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -30,9 +30,21 @@ def euler_rate_matrix_inv(roll: float, pitch: float, yaw: float) -> np.ndarray:
     return np.linalg.inv(E)
 
 
+TASK_ERROR_CLIP = np.array([0.2, 1.0, 1.0])
+"""Largest task error a differential step acts on: heave [m], roll, pitch [rad]. A target far out of
+reach (even 1e308) then gives the same bounded, finite QP data as one just beyond the workspace
+edge: the step still points at it and saturates at the limits."""
+
+
 def task_error(R: np.ndarray, z: float, home_height: float, target: Target) -> np.ndarray:
+    """Task error ``achieved - target`` (heave [m], roll, pitch [rad]), exact."""
     roll, pitch, _ = euler_zyx(R)
     return np.array([z - home_height - target.heave, roll - target.roll, pitch - target.pitch])
+
+
+def clip_task_error(e: np.ndarray) -> np.ndarray:
+    """The error a differential step acts on: clipped per component to :data:`TASK_ERROR_CLIP`."""
+    return np.asarray(np.clip(e, -TASK_ERROR_CLIP, TASK_ERROR_CLIP))
 
 
 def task_jacobian(R: np.ndarray, jac_lin_world: np.ndarray, jac_ang_world: np.ndarray) -> np.ndarray:

@@ -68,8 +68,10 @@ def test_saturate_flag(capsys):
 
 
 def test_bad_geometry_is_an_error(capsys):
-    rc, _, err = run(capsys, "ik", "--l2", "-3")
-    assert rc == 1 and "l2" in err
+    rc, _, err = run(capsys, "ik", "--l2", "-3")  # out of the flag's range: a usage error
+    assert rc == 64 and "--l2" in err
+    rc, _, err = run(capsys, "ik", "--l2", "30")  # valid number, but the rod cannot assemble at home
+    assert rc == 1 and "l2" in err and "too short" in err
 
 
 def test_fk_beyond_limit(capsys):

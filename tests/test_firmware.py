@@ -139,3 +139,25 @@ def test_firmware_watchdog_eases_home(firmware):
     time.sleep(0.1)
     assert _counts(log) == [0, 0, 0]  # the pulses took the shafts back to 0 too
     dev.close(park=False)
+
+
+def test_firmware_validates_configure_and_answers_repeats_once(firmware):
+    url, _, _ = firmware
+    import threading
+
+    from p3dof.driver import DeviceError
+
+    with Device(url, reset_wait=0) as dev:
+        with pytest.raises(DeviceError, match="BAD_VALUE"):
+            dev.command(P.MsgType.CONFIGURE, P.CONFIGURE.pack(0, 8, 200, 1600, 8000, 500))  # 0 steps/rev
+        with pytest.raises(DeviceError, match="BAD_VALUE"):
+            dev.command(P.MsgType.CONFIGURE, P.CONFIGURE.pack(200, 3, 200, 1600, 8000, 500))  # 3 microsteps
+        before = dev.request_status()
+        first, second = threading.Event(), threading.Event()
+        seq = dev._send(P.MsgType.ENABLE, waiter=first)
+        assert first.wait(2)
+        dev._send(P.MsgType.ENABLE, waiter=second, seq=seq)  # the same frame again: a retransmission
+        assert second.wait(2)  # answered again
+        after = dev.request_status()
+        assert after.lost == before.lost == 0  # a repeat is not a gap in the SEQ books
+        assert P.Capability.RETRANSMIT & dev.hello.capabilities

@@ -176,9 +176,14 @@ def test_acceleration_limit(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_passive_joint_ranges_reported(name):
     target = p3dof.Target(0.04, 0.0, 0.0)
-    s = solvers.create(name, knee_range=(math.radians(90), math.radians(100)))
+    s = solvers.create(name, knee_range=(math.radians(90), math.radians(100)), passive="warn")
     r = s.solve(target)
     assert not r.passive_ok and any(w.startswith("knee") for w in r.warnings)
+    # the default policy never enters such a pose: it stops where the knee reaches its range
+    s = solvers.create(name, knee_range=(math.radians(90), math.radians(100)))
+    r = s.solve(target)
+    assert r.passive_ok and not r.converged
+    assert math.radians(90) <= r.knee_angles.min() and r.knee_angles.max() <= math.radians(100)
     strict = solvers.create(name, max_misalignment=math.radians(1), strict_passive=True)
     with pytest.raises(p3dof.PassiveJointError) as ei:
         strict.solve(p3dof.Target(0.0, 0.2, 0.0))
@@ -220,21 +225,26 @@ def test_mink_task_jacobian_finite_differences():
     task, cfg = s.task, s.cfg
     rng = np.random.default_rng(12)
 
+    task.clip = False  # the exact error (the solver clips it for far targets)
+
     def evaluate(q, target):
         cfg.update(q)
         return (task.compute_error(cfg),)
 
-    for _ in range(10):
-        q = rng.uniform(-0.7, 0.7, 9)
-        cfg.update(q)
-        J = task.compute_jacobian(cfg).copy()
-        _, Jfd = _fd_task_jacobian(evaluate, q, None)
-        np.testing.assert_allclose(J, Jfd, atol=1e-6)
-    s.reset()
+    try:
+        for _ in range(10):
+            q = rng.uniform(-0.7, 0.7, 9)
+            cfg.update(q)
+            J = task.compute_jacobian(cfg).copy()
+            _, Jfd = _fd_task_jacobian(evaluate, q, None)
+            np.testing.assert_allclose(J, Jfd, atol=1e-6)
+    finally:
+        task.clip = True
+        s.reset()
 
 
 def test_mink_and_pinocchio_tasks_agree():
-    from solvers.task import PinocchioTask
+    from solvers.task import PinocchioTask, clip_task_error
 
     s = solver("mink")
     pt = PinocchioTask(s._referee)
@@ -245,7 +255,7 @@ def test_mink_and_pinocchio_tasks_agree():
         q = rng.uniform(-0.5, 0.5, 9)
         s.cfg.update(q)
         e, J, _, _ = pt.evaluate(q, t)
-        np.testing.assert_allclose(s.task.compute_error(s.cfg), e, atol=1e-12)
+        np.testing.assert_allclose(s.task.compute_error(s.cfg), clip_task_error(e), atol=1e-12)
         np.testing.assert_allclose(s.task.compute_jacobian(s.cfg), J, atol=1e-10)
     s.reset()
 

@@ -142,7 +142,7 @@ def test_recording_round_trip_and_rejections(tmp_path):
     # corrupt: a NaN, time going backwards, a garbled row
     lines = f.read_text().splitlines()
     hdr = next(i for i, ln in enumerate(lines) if ln.startswith("t_s"))
-    lines[hdr + 5] = lines[hdr + 5].replace("10", "nan", 1)
+    lines[hdr + 5] = lines[hdr + 5].replace(",10.0,", ",nan,", 1)
     lines[hdr + 10] = "0.001," + lines[hdr + 10].split(",", 1)[1]
     lines[hdr + 20] = "garbage,row"
     f.write_text("\n".join(lines) + "\n")

@@ -26,7 +26,8 @@ enum {
   T_ESTOP = 0x07, T_CONFIGURE = 0x08, T_STATUS_REQUEST = 0x09, T_RESET_ESTOP = 0x0A,
   T_HELLO_REPLY = 0x81, T_STATUS = 0x82, T_ACK = 0x83, T_NACK = 0x84
 };
-enum { N_UNKNOWN_TYPE = 1, N_BAD_LENGTH = 2, N_OUT_OF_LIMITS = 3, N_ESTOP_ACTIVE = 4, N_NOT_ENABLED = 5 };
+enum { N_UNKNOWN_TYPE = 1, N_BAD_LENGTH = 2, N_OUT_OF_LIMITS = 3, N_ESTOP_ACTIVE = 4, N_NOT_ENABLED = 5, N_BAD_VALUE = 8 };
+#define CAPABILITIES 0x1F  // status stream, soft limits, watchdog, homing (to 0), retransmission
 enum { F_ENABLED = 0x01, F_HOMED = 0x02, F_ESTOP = 0x04, F_WATCHDOG = 0x08, F_LIMIT_HIT = 0x10, F_CONFIGURED = 0x20 };
 
 static const uint8_t STEP_PIN[3] = {4, 6, 8};
@@ -50,6 +51,11 @@ static uint16_t crc_errors = 0, framing_errors = 0, rejected = 0;
 static uint32_t accepted = 0, lost = 0;
 static uint8_t last_seq = 0, expected_seq = 0, tx_seq = 0;
 static bool have_expected = false;
+// The last command and its answer: a repeat (same SEQ and TYPE: the host did not get the answer) is
+// answered again without acting twice.
+static uint8_t cmd_seq = 0, cmd_type = 0, cmd_reply_type = 0, cmd_reply_len = 0;
+static uint8_t cmd_reply[7];
+static bool have_cmd = false;
 static uint32_t last_setpoint_ms = 0;
 
 // --------------------------------------------------------------------------- CRC-16/CCITT
@@ -60,7 +66,18 @@ static uint16_t crc_update(uint16_t crc, uint8_t b) {
 }
 
 // ------------------------------------------------------------------------------- sending
+static bool is_command(uint8_t type) {
+  return type == T_HELLO || (type >= T_ENABLE && type <= T_CONFIGURE) || type == T_RESET_ESTOP;
+}
+
+static bool recording = false;  // while handling a command: keep a copy of the answer
+
 static void send_frame(uint8_t type, const uint8_t *payload, uint8_t len) {
+  if (recording && len <= sizeof(cmd_reply)) {
+    cmd_reply_type = type;
+    cmd_reply_len = len;
+    for (uint8_t i = 0; i < len; i++) cmd_reply[i] = payload[i];
+  }
   uint8_t hdr[3] = {len, type, ++tx_seq};
   uint16_t crc = 0xFFFF;
   for (uint8_t i = 0; i < 3; i++) crc = crc_update(crc, hdr[i]);
@@ -113,13 +130,35 @@ static void set_enabled(bool on) {
 }
 
 // ------------------------------------------------------------------------------ handling
+static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len);
+
 static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
-  if (have_expected) lost += (uint8_t)(seq - expected_seq);
-  expected_seq = seq + 1;
-  have_expected = true;
+  bool command = is_command(type);
+  if (command && have_cmd && seq == cmd_seq && type == cmd_type) {  // a retransmission
+    send_frame(cmd_reply_type, cmd_reply, cmd_reply_len);
+    return;
+  }
+  uint8_t behind = (uint8_t)(expected_seq - seq);
+  if (!(have_expected && behind > 0 && behind < 128)) {  // a late frame was already counted as lost
+    if (have_expected) lost += (uint8_t)(seq - expected_seq);
+    expected_seq = seq + 1;
+    have_expected = true;
+  }
+  if (command) {
+    cmd_seq = seq;
+    cmd_type = type;
+    have_cmd = true;
+    cmd_reply_len = 0;
+    recording = true;
+  }
+  execute(type, seq, p, len);
+  recording = false;
+}
+
+static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
   switch (type) {
     case T_HELLO: {
-      uint8_t r[7] = {PROTOCOL_VERSION, FW_MAJOR, FW_MINOR, FW_PATCH, 0x0F, 0x00, 3};
+      uint8_t r[7] = {PROTOCOL_VERSION, FW_MAJOR, FW_MINOR, FW_PATCH, CAPABILITIES, 0x00, 3};
       send_frame(T_HELLO_REPLY, r, 7);
       return;
     }
@@ -154,8 +193,9 @@ static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
       int16_t lim = get16(p + 3);
       uint32_t spd = get32(p + 5), acl = get32(p + 9);
       uint16_t wd = (uint16_t)get16(p + 13);
-      if (!spr || !ms || (ms & (ms - 1)) || lim <= 0 || !spd || spd > TICK_HZ || acl < TICK_HZ) {
-        nack(seq, type, N_BAD_LENGTH);
+      if (!spr || spr > 10000 || !ms || (ms & (ms - 1)) || lim <= 0 || !spd || spd > TICK_HZ || acl < TICK_HZ ||
+          acl > 100000000UL) {
+        nack(seq, type, N_BAD_VALUE);  // the same rules as p3dof.driver.protocol.Config.problems (+ 2 kHz planner)
         return;
       }
       cfg_steps_per_rev = spr; cfg_microsteps = ms; cfg_soft_limit = lim;

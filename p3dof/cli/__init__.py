@@ -9,11 +9,26 @@ calls the library and formats the result; the domain logic lives in the library.
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
+import threading
+from typing import NoReturn
 
 from .. import __version__
-from ..exceptions import P3dofError, UnreachableError
+from ..exceptions import DeviceError, OutputError, P3dofError, TelemetryError, UnreachableError
 from . import hardware, kinematics, runtime, tools
+from ._common import (
+    EXIT_CODES,
+    EXIT_DEVICE,
+    EXIT_ERROR,
+    EXIT_INTERNAL,
+    EXIT_INTERRUPTED,
+    EXIT_IO,
+    EXIT_UNREACHABLE,
+    EXIT_USAGE,
+    say,
+)
 
 __all__ = ["build_parser", "main"]
 
@@ -35,30 +50,72 @@ Default geometry: the paper's Table I (R 281.33, r 230, l1 90, l2 241.63 mm), mo
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with p3dof's exit status for a wrong command line (64, not argparse's 2, which means
+    "unreachable" here)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="p3dof", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    parser = _Parser(
+        prog="p3dof", description=DESCRIPTION, epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--version", action="version", version=f"p3dof {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for family in (kinematics, runtime, hardware, tools):
         family.add_parsers(sub)
     return parser
 
 
+def _signals_like_ctrl_c() -> None:
+    """SIGTERM and SIGHUP end a command the way Ctrl-C does (runs park and write their files)."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        for name in ("SIGTERM", "SIGHUP"):
+            if hasattr(signal, name):
+                signal.signal(getattr(signal, name), handler)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, --version (0) or a wrong command line (64)
+        return int(e.code or 0) if not isinstance(e.code, str) else EXIT_USAGE
     if not getattr(args, "func", None):
         parser.print_help()
-        return 1
+        return EXIT_USAGE
     if getattr(args, "out_default", None) and not args.out:
         args.out = args.out_default
+    _signals_like_ctrl_c()
     try:
         return int(args.func(args) or 0)
     except UnreachableError as e:
-        print(f"p3dof: unreachable: {e}", file=sys.stderr)
-        return 2
+        say(f"unreachable: {e}")
+        return EXIT_UNREACHABLE
+    except DeviceError as e:
+        say(f"error: {e}")
+        return EXIT_DEVICE
+    except (OutputError, TelemetryError) as e:
+        say(f"error: {e}")
+        return EXIT_IO if isinstance(e, OutputError) or e.reason in ("missing_file", "unreadable") else EXIT_ERROR
     except (P3dofError, ValueError) as e:
-        print(f"p3dof: error: {e}", file=sys.stderr)
-        return 1
+        say(f"error: {e}")
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        say("interrupted")
+        return EXIT_INTERRUPTED
+    except OSError as e:
+        say(f"error: {e.strerror or e}{f': {e.filename}' if getattr(e, 'filename', None) else ''}")
+        return EXIT_IO
+    except Exception as e:  # never a traceback for a user; P3DOF_DEBUG=1 shows it
+        if os.environ.get("P3DOF_DEBUG"):
+            raise
+        say(f"internal error: {type(e).__name__}: {e} (P3DOF_DEBUG=1 shows the traceback; please report it)")
+        return EXIT_INTERNAL

@@ -19,12 +19,17 @@ __all__ = ["add_geometry_args", "deg_list", "emit", "geometry_from_args", "pose_
 def add_geometry_args(p: argparse.ArgumentParser) -> None:
     g = PlatformGeometry()
     grp = p.add_argument_group("geometry (mm / deg; default: Table I)")
-    grp.add_argument("--R", type=float, default=g.R * 1e3, metavar="MM", help="base radius O-A_n [mm]")
-    grp.add_argument("--r", type=float, default=g.r * 1e3, metavar="MM", help="plate radius to C_n [mm]")
-    grp.add_argument("--l1", type=float, default=g.l1 * 1e3, metavar="MM", help="crank length [mm]")
-    grp.add_argument("--l2", type=float, default=g.l2 * 1e3, metavar="MM", help="rod length [mm]")
+    length = ranged(1e-3, 1e5, "mm")
+    grp.add_argument("--R", type=length, default=g.R * 1e3, metavar="MM", help="base radius O-A_n [mm]")
+    grp.add_argument("--r", type=length, default=g.r * 1e3, metavar="MM", help="plate radius to C_n [mm]")
+    grp.add_argument("--l1", type=length, default=g.l1 * 1e3, metavar="MM", help="crank length [mm]")
+    grp.add_argument("--l2", type=length, default=g.l2 * 1e3, metavar="MM", help="rod length [mm]")
     grp.add_argument(
-        "--motor-limit", type=float, default=math.degrees(g.motor_limit), metavar="DEG", help="motor limit [deg]"
+        "--motor-limit",
+        type=ranged(0.1, 90.0, "deg"),
+        default=math.degrees(g.motor_limit),
+        metavar="DEG",
+        help="motor limit [deg] (0.1 .. 90)",
     )
 
 
@@ -76,3 +81,108 @@ def emit(text: str, out: str | None) -> int:
     else:
         sys.stdout.write(text)
     return 0
+
+
+# ------------------------------------------------------------------ exit codes and value types
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_UNREACHABLE = 2
+EXIT_LIMITS = 3
+EXIT_DEVICE = 4
+EXIT_NO_TELEMETRY = 5
+EXIT_USAGE = 64
+EXIT_IO = 74
+EXIT_INTERNAL = 70
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES = f"""\
+exit status:
+  {EXIT_OK:<3} success (also a run ended by Ctrl-C, SIGTERM or SIGHUP: it parks, writes its files)
+  {EXIT_ERROR:<3} an invalid value or a failed operation (one line on stderr says which and why)
+  {EXIT_UNREACHABLE:<3} ik: the pose is out of reach (use --saturate for the nearest reachable one)
+  {EXIT_LIMITS:<3} demo/run: a command left a motor limit (a bug: please report it)
+  {EXIT_DEVICE:<3} the device cannot be opened, refused a command, or was lost during a run
+  {EXIT_NO_TELEMETRY:<3} run/record: no telemetry arrived at all (--allow-empty accepts that)
+  {EXIT_USAGE:<3} the command line is wrong (unknown flag, a value out of its range)
+  {EXIT_INTERNAL:<3} an internal error (set P3DOF_DEBUG=1 to see the traceback, and report it)
+  {EXIT_IO:<3} a file cannot be read or written (missing recording, unwritable --out)
+  {EXIT_INTERRUPTED:<3} interrupted before a run had started
+"""
+
+
+def _number(s: str) -> float:
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{s!r} is not a finite number")
+    return v
+
+
+def finite(s: str) -> float:
+    """argparse type: a finite number (rejects nan, inf)."""
+    return _number(s)
+
+
+def positive(s: str) -> float:
+    """argparse type: a finite number > 0."""
+    v = _number(s)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{s} must be > 0")
+    return v
+
+
+def non_negative(s: str) -> float:
+    """argparse type: a finite number >= 0."""
+    v = _number(s)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{s} must be >= 0")
+    return v
+
+
+def probability(s: str) -> float:
+    """argparse type: a probability in [0, 1]."""
+    v = _number(s)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"{s} must be a probability in [0, 1]")
+    return v
+
+
+def ranged(lo: float, hi: float, unit: str = "") -> Any:
+    """argparse type factory: a finite number in [lo, hi]."""
+
+    def check(s: str) -> float:
+        v = _number(s)
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{s} must be in [{lo:g}, {hi:g}]{(' ' + unit) if unit else ''}")
+        return v
+
+    return check
+
+
+def port(s: str) -> int:
+    """argparse type: a TCP/UDP port 0..65535."""
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a port number") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"port {v} not in 0..65535")
+    return v
+
+
+def count(s: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} must be >= 0")
+    return v
+
+
+def say(msg: str) -> None:
+    """One line for people on stderr, prefixed ``p3dof:``."""
+    print(f"p3dof: {msg}", file=sys.stderr, flush=True)

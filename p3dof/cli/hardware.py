@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from ._common import count, finite, port, positive, probability, ranged
+
 
 def cmd_emulate(args: argparse.Namespace) -> int:
     from ..driver.emulator import Emulator, Faults
@@ -19,7 +21,17 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _term)
-    faults = Faults(drop=args.drop, corrupt=args.corrupt, delay=args.delay, disconnect_after=args.disconnect_after)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, _term)
+    faults = Faults(
+        drop=args.drop,
+        corrupt=args.corrupt,
+        tx_drop=args.tx_drop,
+        tx_corrupt=args.tx_corrupt,
+        delay=args.delay,
+        disconnect_after=args.disconnect_after,
+        seed=args.seed,
+    )
     emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, log=args.log)
     emu.start()
     t0 = time.monotonic()
@@ -58,10 +70,16 @@ def _print_status(url: str, rep: Any, as_json: bool) -> None:
 
 
 def cmd_device(args: argparse.Namespace) -> int:
-    from ..driver import Device, DeviceError
+    from ..driver import Device
+    from ..exceptions import InvalidInputError
+    from ..limits import MotorLimits
 
-    if args.action == "jog" and args.motor not in (1, 2, 3):
-        raise DeviceError("--motor must be 1, 2 or 3 for jog")
+    if args.action == "jog":
+        if args.motor not in (1, 2, 3):
+            raise InvalidInputError("--motor", args.motor, "jog needs --motor 1, 2 or 3")
+        lim = math.degrees(MotorLimits().position)
+        if abs(args.deg) > lim:
+            raise InvalidInputError("--deg", args.deg, f"beyond the motor limit +/-{lim:g} deg; nothing was moved")
     dev = Device(args.url, baudrate=args.baud, enable=args.action in ("jog", "home"))
     dev.open()
     rc = 0
@@ -100,15 +118,22 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("emulate", help="run a device emulator (the serial protocol + stepper model)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--pty", action="store_true", help="on a pseudo-terminal (prints its /dev/pts path)")
-    g.add_argument("--tcp", type=int, metavar="PORT", help="on TCP 127.0.0.1:PORT (default: a free port)")
+    g.add_argument("--tcp", type=port, metavar="PORT", help="on TCP 127.0.0.1:PORT (default: a free port)")
     p.add_argument("--log", metavar="FILE", help="CSV log of accepted setpoints and simulated positions")
-    p.add_argument("--duration", type=float, metavar="S", help="exit after S seconds (default: Ctrl-C)")
-    p.add_argument("--drop", type=float, default=0.0, help="fault injection: probability to drop a received byte")
-    p.add_argument("--corrupt", type=float, default=0.0, help="fault injection: probability to flip a bit")
-    p.add_argument("--delay", type=float, default=0.0, metavar="S", help="fault injection: delay per received chunk")
+    p.add_argument("--duration", type=positive, metavar="S", help="exit after S seconds (default: Ctrl-C)")
+    p.add_argument("--drop", type=probability, default=0.0, metavar="P", help="faults: drop a received byte (0..1)")
+    p.add_argument(
+        "--corrupt", type=probability, default=0.0, metavar="P", help="faults: flip a bit of a received byte"
+    )
+    p.add_argument("--tx-drop", type=probability, default=0.0, metavar="P", help="faults: drop a sent byte (0..1)")
+    p.add_argument("--tx-corrupt", type=probability, default=0.0, metavar="P", help="faults: flip a bit of a sent byte")
+    p.add_argument("--seed", type=count, default=0, help="faults: random seed (default 0)")
+    p.add_argument(
+        "--delay", type=ranged(0.0, 10.0, "s"), default=0.0, metavar="S", help="faults: delay per received chunk [s]"
+    )
     p.add_argument(
         "--disconnect-after",
-        type=int,
+        type=count,
         default=0,
         metavar="N",
         help="fault injection: drop the TCP client after N frames",
@@ -118,9 +143,11 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("device", help="talk to a motor controller: status, home, park, jog")
     p.add_argument("action", choices=("status", "home", "park", "jog"))
     p.add_argument("url", help="serial port or pyserial URL (socket://HOST:PORT, /dev/ttyACM0, COM3)")
-    p.add_argument("--motor", type=int, help="jog: motor 1, 2 or 3")
-    p.add_argument("--deg", type=float, default=0.0, help="jog: target angle [deg]")
+    p.add_argument("--motor", type=int, choices=(1, 2, 3), help="jog: motor 1, 2 or 3")
+    p.add_argument("--deg", type=finite, default=0.0, help="jog: target angle [deg] (within the motor limit)")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S", help="wait at most S seconds for motion")
+    p.add_argument(
+        "--timeout", type=ranged(0.01, 3600.0, "s"), default=10.0, metavar="S", help="wait at most S seconds for motion"
+    )
     p.add_argument("--json", action="store_true", help="status as JSON")
     p.set_defaults(func=cmd_device)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..kinematics import Platform
 from ..values import Target
-from ._common import add_geometry_args, deg_list, emit, geometry_from_args, pose_json, print_table
+from ._common import add_geometry_args, deg_list, emit, finite, geometry_from_args, pose_json, print_table
 
 FK_DECIMALS = 9
 """``fk --json`` rounds mm and deg values to this many decimals (1 pm, 1e-9 deg: exact to float noise, readable)."""
@@ -152,9 +152,9 @@ def add_parsers(sub: Any) -> None:
     from ..engines import ENGINES
 
     p = sub.add_parser("ik", help="inverse kinematics: plate pose -> motor angles")
-    p.add_argument("--heave", type=float, default=0.0, metavar="MM", help="heave [mm] (default 0)")
-    p.add_argument("--roll", type=float, default=0.0, metavar="DEG", help="roll [deg], + lowers right side")
-    p.add_argument("--pitch", type=float, default=0.0, metavar="DEG", help="pitch [deg], + lowers nose")
+    p.add_argument("--heave", type=finite, default=0.0, metavar="MM", help="heave [mm] (default 0)")
+    p.add_argument("--roll", type=finite, default=0.0, metavar="DEG", help="roll [deg], + lowers right side")
+    p.add_argument("--pitch", type=finite, default=0.0, metavar="DEG", help="pitch [deg], + lowers nose")
     p.add_argument("--saturate", action="store_true", help="move an unreachable target into reach instead of failing")
     p.add_argument(
         "--solver",
@@ -166,7 +166,7 @@ def add_parsers(sub: Any) -> None:
     p.set_defaults(func=cmd_ik)
 
     p = sub.add_parser("fk", help="forward kinematics: motor angles -> plate pose")
-    p.add_argument("--motors", type=float, nargs=3, required=True, metavar="DEG", help="motor angles 1 2 3 [deg]")
+    p.add_argument("--motors", type=finite, nargs=3, required=True, metavar="DEG", help="motor angles 1 2 3 [deg]")
     p.add_argument(
         "--engine",
         choices=ENGINES.names(),

@@ -6,9 +6,20 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from ..pipeline import RunSummary
+from ._common import (
+    EXIT_DEVICE,
+    EXIT_LIMITS,
+    EXIT_NO_TELEMETRY,
+    EXIT_OK,
+    port,
+    positive,
+    ranged,
+    say,
+)
 
 
 def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
@@ -25,7 +36,7 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
         "(soft-limited: beyond the knee of the way to the workspace edge, compressed, never outside)"
     )
     print(f"  limit violations: {s.limit_violations}   rate violations: {s.rate_violations}")
-    print(f"  watchdog trips: {s.watchdog_trips}   overruns: {s.overruns}")
+    print(f"  watchdog trips: {s.watchdog_trips}   overruns: {s.overruns}   solver failures: {s.solver_failures}")
     print(
         f"  loop latency p50 {s.latency_ms_p50:.3f} ms, p99 {s.latency_ms_p99:.3f} ms; "
         f"real-time factor {s.real_time_factor:.1f}x ({s.sim_time_s:.2f} s in {s.wall_time_s:.2f} s)"
@@ -41,30 +52,48 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
             f"  device: {dev.get('setpoints_sent')} setpoints sent, {dev.get('device_accepted')} accepted, "
             f"{dev.get('device_rejected')} rejected, {dev.get('device_lost')} frames lost, "
             f"{dev.get('device_crc_errors')} CRC errors, {dev.get('superseded')} superseded, "
-            f"{dev.get('reconnects')} reconnects"
+            f"{dev.get('reconnects')} reconnects, {dev.get('retries')} command retries"
         )
+    if s.interrupted:
+        print("  stopped by a signal (Ctrl-C / SIGTERM / SIGHUP): parked and written")
     for f in s.files:
         print(f"  wrote {f}")
 
 
 def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> int:
     from ..cueing import load_profile
-    from ..pipeline import Pipeline, gain_study
+    from ..outputs import CsvStream, check_output_dir
+    from ..pipeline import MOTORS_COLUMNS, Pipeline, gain_study
     from ..sinks import SimulatedMotors, Sink, create_sink
     from ..telemetry import open_source
     from ..viz import write_outputs
 
+    out = check_output_dir(args.out) if args.out else None  # before anything runs
     profile = load_profile(args.profile)
     source = open_source(source_url)
-    sink: Sink = create_sink("device", args.device) if args.device else SimulatedMotors()
-    pipe = Pipeline(source, sink, solver=args.solver, profile=profile, rate=args.rate, watchdog_timeout=args.watchdog)
-    if offline and source.replay and not args.device:
-        report = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
-    else:
-        report = pipe.run_realtime(duration=args.duration)
+    sink: Sink = create_sink("device", args.device, grace=args.device_grace) if args.device else SimulatedMotors()
+    stream = CsvStream(Path(out, "motors.csv"), MOTORS_COLUMNS) if out else None
+    try:
+        pipe = Pipeline(
+            source,
+            sink,
+            solver=args.solver,
+            profile=profile,
+            rate=args.rate,
+            watchdog_timeout=args.watchdog,
+            notice=say,
+            stream=stream,
+        )
+        if offline and source.replay and not args.device:
+            report = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
+        else:
+            report = pipe.run_realtime(duration=args.duration)
+    finally:
+        if stream is not None:
+            stream.close()
     summary = report.summary
-    if args.out:
-        files = write_outputs(report, args.out, pipe.limit, pipe.k)
+    if out is not None:
+        files = write_outputs(report, out, pipe.limit, pipe.k, motors_csv=False)
         summary.files = [str(f) for f in files]
     if offline:
         settings = sink.settings if isinstance(sink, SimulatedMotors) else None
@@ -73,7 +102,17 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
         print(json.dumps(summary.as_dict(), indent=2, default=float))
     else:
         print_summary(summary, "p3dof demo summary" if offline else "p3dof run summary")
-    return 3 if summary.limit_violations + summary.rate_violations else 0
+    if summary.device_lost_at_s is not None:
+        say(f"error: device lost at t = {summary.device_lost_at_s:.2f} s; platform state unknown")
+        return EXIT_DEVICE
+    if summary.limit_violations + summary.rate_violations:
+        return EXIT_LIMITS
+    if summary.telemetry["accepted"] == 0 and not getattr(args, "allow_empty", False):
+        say(
+            f"warning: no telemetry received from {source.description} (exit {EXIT_NO_TELEMETRY}; --allow-empty accepts it)"
+        )
+        return EXIT_NO_TELEMETRY
+    return EXIT_OK
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -85,13 +124,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from ..telemetry import open_source, record, write_recording
+    from ..telemetry import open_recording, open_source, record, sample_row
 
     src = open_source(args.source)
-    samples = record(src, args.duration)
-    n = write_recording(args.out, samples, comment=f"recorded from {args.source}")
-    print(f"wrote {args.out}: {n} samples ({src.stats.rejected_total} rejected)", file=sys.stderr)
-    return 0
+    with open_recording(args.out, comment=f"recorded from {args.source}") as stream:  # path checked first
+        n = record(src, lambda s: stream.write(sample_row(s)), args.duration)
+    say(f"wrote {args.out}: {n} samples ({src.stats.rejected_total} rejected)")
+    if n == 0 and not args.allow_empty:
+        say(f"warning: no telemetry received from {src.description} (exit {EXIT_NO_TELEMETRY})")
+        return EXIT_NO_TELEMETRY
+    return EXIT_OK
 
 
 def cmd_fake_ac(args: argparse.Namespace) -> int:
@@ -108,7 +150,7 @@ def cmd_fake_ac(args: argparse.Namespace) -> int:
         pass
     finally:
         srv.stop()
-    return 0
+    return EXIT_OK
 
 
 def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
@@ -121,21 +163,37 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
             metavar="URL",
             help="telemetry source URL; schemes: " + ", ".join(SOURCES.names()),
         )
-        p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+        p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+        p.add_argument(
+            "--allow-empty", action="store_true", help=f"exit 0 even if no telemetry arrived (else {EXIT_NO_TELEMETRY})"
+        )
     else:
-        p.add_argument("--duration", type=float, metavar="S", help="replay only the first S seconds")
+        p.add_argument("--duration", type=positive, metavar="S", help="replay only the first S seconds")
     p.add_argument("--device", metavar="URL", help="send to a device (serial path, socket://HOST:PORT, loop://)")
+    p.add_argument(
+        "--device-grace",
+        type=ranged(0.1, 3600.0, "s"),
+        default=2.0,
+        metavar="S",
+        help="a device lost for longer than S seconds ends the run (exit 4; default 2)",
+    )
     p.add_argument("--solver", default="closed-form", metavar="NAME", help="IK backend (default closed-form)")
     p.add_argument("--profile", metavar="FILE", help="cueing profile TOML (default: bundled)")
-    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="control rate [Hz] (default 100)")
+    p.add_argument(
+        "--rate",
+        type=ranged(1.0, 5000.0, "Hz"),
+        default=100.0,
+        metavar="HZ",
+        help="control rate [Hz] (1..5000, default 100)",
+    )
     p.add_argument(
         "--watchdog",
-        type=float,
+        type=ranged(0.001, 3600.0, "s"),
         default=0.5,
         metavar="S",
         help="no valid telemetry for S seconds (or the game paused) -> ease home (default 0.5)",
     )
-    p.add_argument("--out", metavar="DIR", help="write motors.csv and the figures here")
+    p.add_argument("--out", metavar="DIR", help="write motors.csv (streamed) and the figures here")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
@@ -148,14 +206,17 @@ def add_parsers(sub: Any) -> None:
     _add_run_args(p, with_source=True)
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("record", help="record a telemetry source to a CSV recording")
+    p = sub.add_parser("record", help="record a telemetry source to a CSV recording (streamed, flushed every second)")
     p.add_argument("--source", required=True, metavar="URL", help="any source URL (see `p3dof run --help`)")
     p.add_argument("--out", required=True, metavar="FILE", help="output CSV (.csv or .csv.gz)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument(
+        "--allow-empty", action="store_true", help=f"exit 0 even if nothing arrived (else {EXIT_NO_TELEMETRY})"
+    )
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser("fake-ac", help="a fake Assetto Corsa UDP telemetry server (replays the bundled session)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=9996, help="UDP port (default 9996)")
-    p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="packet rate [Hz]")
+    p.add_argument("--port", type=port, default=9996, help="UDP port (default 9996)")
+    p.add_argument("--rate", type=ranged(1.0, 1000.0, "Hz"), default=100.0, metavar="HZ", help="packet rate [Hz]")
     p.set_defaults(func=cmd_fake_ac)

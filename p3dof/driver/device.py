@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import P3dofError
+from ..exceptions import DeviceError, DeviceLostError, DeviceTimeout, ProtocolMismatchError
 from ..limits import MotorLimits
 from ..sinks import Sink
 from . import protocol as P
@@ -42,38 +42,6 @@ __all__ = [
     "DeviceTimeout",
     "ProtocolMismatchError",
 ]
-
-
-class DeviceError(P3dofError):
-    """The device refused a command or the link failed."""
-
-
-class ProtocolMismatchError(DeviceError):
-    def __init__(self, host: int, device: int, firmware: tuple[int, int, int]) -> None:
-        self.host = host
-        self.device = device
-        super().__init__(
-            f"protocol mismatch: this host speaks p3dof protocol v{host}, the device (firmware "
-            f"{'.'.join(map(str, firmware))}) speaks v{device}; update the firmware or p3dof"
-        )
-
-
-class DeviceTimeout(DeviceError, TimeoutError):
-    """The device did not answer in time (also a ``TimeoutError``)."""
-
-
-class DeviceLostError(DeviceError):
-    """The link stayed down past the grace period: the platform's state is unknown.
-
-    Attributes:
-        since: ``time.monotonic()`` when the link went down.
-        lost_for: How long it has been down [s].
-    """
-
-    def __init__(self, url: str, since: float, lost_for: float) -> None:
-        self.since = since
-        self.lost_for = lost_for
-        super().__init__(f"{url}: device lost for {lost_for:.1f} s; platform state unknown")
 
 
 @dataclass
@@ -684,13 +652,21 @@ class Device:
 
 class DeviceSink(Sink):
     """Pipeline sink that streams to a :class:`Device` (with the run's limits) and reports its
-    measured positions."""
+    measured positions.
+
+    Args:
+        url: The device's pyserial URL.
+        grace: A link down for longer than this [s] raises :class:`DeviceLostError` from
+            :meth:`write` (the pipeline ends the run: the platform's state is unknown).
+        **kw: Further :class:`Device` arguments.
+    """
 
     name = "device"
 
-    def __init__(self, url: str, **kw: Any) -> None:
+    def __init__(self, url: str, grace: float = 2.0, **kw: Any) -> None:
         super().__init__()
         self.url = url
+        self.grace = float(grace)
         self.kw = kw
         self.device: Device | None = None
 
@@ -701,13 +677,17 @@ class DeviceSink(Sink):
         self.name = f"device {self.url}"
 
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
-        assert self.device is not None, "DeviceSink.write before open"
-        self.device.send_setpoint(commanded)
-        return self.device.positions
+        dev = self.device
+        assert dev is not None, "DeviceSink.write before open"
+        lost = dev.lost_for()
+        if lost > self.grace:
+            raise DeviceLostError(self.url, time.monotonic() - lost, lost)
+        dev.send_setpoint(commanded)
+        return dev.positions
 
     def close(self) -> None:
         if self.device is not None:
-            self.device.close()
+            self.device.close(park=self.device.lost_for() == 0.0)
 
     def stats(self) -> dict[str, Any]:
         return self.device.report().as_dict() if self.device else {}

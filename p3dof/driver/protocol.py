@@ -16,17 +16,13 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
 
-from ..exceptions import P3dofError
+from ..exceptions import ProtocolError as ProtocolError  # re-exported: P.ProtocolError
 
 PROTOCOL_VERSION = 1
 SYNC = b"\xa5\x5a"
 HEADER = 5  # sync(2) + len + type + seq
 OVERHEAD = HEADER + 2
 MAX_PAYLOAD = 48
-
-
-class ProtocolError(P3dofError):
-    """A frame or payload that cannot be encoded/decoded."""
 
 
 class MsgType(IntEnum):

@@ -17,7 +17,7 @@ from typing import Any
 
 from ..registry import Registry
 from .base import Source, SourceStats
-from .replay import SAMPLE_PATH, ReplaySource, read_recording, record, write_recording
+from .replay import SAMPLE_PATH, ReplaySource, open_recording, read_recording, record, sample_row, write_recording
 from .sample import CSV_COLUMNS, GameState, TelemetryError, TelemetrySample, validate
 
 __all__ = [
@@ -30,9 +30,11 @@ __all__ = [
     "SourceStats",
     "TelemetryError",
     "TelemetrySample",
+    "open_recording",
     "open_source",
     "read_recording",
     "record",
+    "sample_row",
     "scheme_of",
     "validate",
     "write_recording",

@@ -15,7 +15,7 @@ import sys
 import time
 from typing import Any
 
-from .base import Source, host_port, log
+from .base import Source, host_port, log, udp_socket
 from .sample import DEFAULT_SIGNS, AxisSigns, G, GameState, TelemetryError, TelemetrySample
 
 __all__ = [
@@ -206,16 +206,24 @@ class ACUdpSource(Source):
             raise ValueError("ac-udp:// needs the game's host, e.g. ac-udp://127.0.0.1:9996")
         return cls(host, port, url=url, **kw)
 
+    @property
+    def description(self) -> str:
+        return f"Assetto Corsa on {self.addr[0]}:{self.addr[1]} (UDP remote telemetry)"
+
     def open(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
+        self.sock = udp_socket(self.addr[0], self.addr[1], bind=False, what=self.description)
         self._t0 = time.monotonic()
+        self._last_rx = self._t0  # "no data for N s" counts from now, not from boot
         self._handshake(wait=min(self.timeout, 1.0))
 
     def _handshake(self, wait: float) -> bool:
         assert self.sock is not None
         self.handshakes += 1
-        self.sock.sendto(ac_client_packet(AC_HANDSHAKE), self.addr)
+        try:
+            self.sock.sendto(ac_client_packet(AC_HANDSHAKE), self.addr)
+        except OSError as e:  # no route, bad address: try again later (counted in handshakes)
+            log.info("%s: handshake not sent: %s", self.url, e)
+            return False
         deadline = time.monotonic() + wait
         while time.monotonic() < deadline:
             try:
@@ -223,7 +231,7 @@ class ACUdpSource(Source):
             except (BlockingIOError, InterruptedError):
                 time.sleep(0.005)
                 continue
-            except ConnectionRefusedError:
+            except OSError:  # connection refused (no game there yet) and the like
                 break
             if len(data) == AC_HANDSHAKE_RESPONSE.size:
                 try:
@@ -231,7 +239,8 @@ class ACUdpSource(Source):
                 except TelemetryError as e:
                     self._reject(e.reason, str(e))
                     continue
-                self.sock.sendto(ac_client_packet(AC_SUBSCRIBE_UPDATE), self.addr)
+                with contextlib.suppress(OSError):
+                    self.sock.sendto(ac_client_packet(AC_SUBSCRIBE_UPDATE), self.addr)
                 self._last_rx = time.monotonic()
                 self._backoff = 0.5
                 log.info("%s: connected to %s", self.url, self.session)
@@ -254,7 +263,9 @@ class ACUdpSource(Source):
         while True:
             try:
                 data, _ = self.sock.recvfrom(4096)
-            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP port unreachable while the game is not running
                 break
             self._last_rx = time.monotonic()
             if len(data) == AC_HANDSHAKE_RESPONSE.size:
@@ -264,6 +275,10 @@ class ACUdpSource(Source):
             except TelemetryError as e:
                 self.stats.received += 1
                 self._reject(e.reason, str(e))
+                continue
+            except Exception as e:  # a bad packet is a counted rejection, never the end of a run
+                self.stats.received += 1
+                self._reject("decode_error", f"{type(e).__name__}: {e}")
                 continue
             ok = self._accept(s)
             if ok is not None:

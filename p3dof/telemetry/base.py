@@ -52,6 +52,11 @@ class Source:
     replay: bool = False
 
     @property
+    def description(self) -> str:
+        """What the source waits for, for people ("Forza on 0.0.0.0:5300")."""
+        return self.url
+
+    @property
     def duration(self) -> float:
         """Length of a replay [s] (0 for a live source)."""
         return 0.0
@@ -111,6 +116,8 @@ class Source:
 class UdpListener(Source):
     """A source that binds a UDP port and decodes each datagram (``decode`` per game)."""
 
+    game = "a game"
+
     default_port = 0
 
     def __init__(self, host: str, port: int, url: str) -> None:
@@ -122,10 +129,12 @@ class UdpListener(Source):
         self._t0 = time.monotonic()
 
     def open(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind((self.host, self.port))
-        self.sock.setblocking(False)
+        """Bind the UDP port.
+
+        Raises:
+            TelemetryError: ``unavailable``: the address cannot be bound (in use, not local, bad host).
+        """
+        self.sock = udp_socket(self.host, self.port, bind=True, what=self.description)
         self.port = self.sock.getsockname()[1]
 
     def close(self) -> None:
@@ -139,6 +148,10 @@ class UdpListener(Source):
 
         host, port = host_port(urlparse(url).netloc, cls.default_port)
         return cls(host, port, url)
+
+    @property
+    def description(self) -> str:
+        return f"{self.game} on UDP {self.host}:{self.port}"
 
     def decode(self, data: bytes) -> TelemetrySample:
         raise NotImplementedError
@@ -159,6 +172,10 @@ class UdpListener(Source):
                 self.stats.received += 1
                 self._reject(e.reason, str(e))
                 continue
+            except Exception as e:  # a bad packet is a counted rejection, never the end of a run
+                self.stats.received += 1
+                self._reject("decode_error", f"{type(e).__name__}: {e}")
+                continue
             ok = self._accept(s, restart_gap=1.0)
             if ok is not None:
                 out.append(ok)
@@ -166,13 +183,48 @@ class UdpListener(Source):
 
 
 def host_port(netloc: str, default: int) -> tuple[str, int]:
-    """(host, port) of a URL's ``HOST:PORT`` part; ``default`` when the port is omitted.
+    """(host, port) of a URL's ``HOST:PORT`` part (``[::1]:5300`` for IPv6); ``default`` when the
+    port is omitted.
 
     Raises:
-        ValueError: A port that is not a number.
+        ValueError: A port that is not a number in 0..65535, or a malformed IPv6 host.
     """
-    host, _, port = netloc.rpartition(":") if ":" in netloc else (netloc, "", "")
+    if netloc.startswith("["):
+        host, sep, rest = netloc[1:].partition("]")
+        if not sep or (rest and not rest.startswith(":")):
+            raise ValueError(f"bad IPv6 address in {netloc!r}; write [ADDR]:PORT")
+        port = rest[1:]
+    elif netloc.count(":") > 1:
+        raise ValueError(f"IPv6 addresses need brackets: [{netloc}]")
+    else:
+        host, _, port = netloc.partition(":")
     try:
-        return host, int(port) if port else default
+        p = int(port) if port else default
     except ValueError:
-        raise ValueError(f"bad port in {netloc!r}") from None
+        raise ValueError(f"bad port {port!r} in {netloc!r}") from None
+    if not 0 <= p <= 65535:
+        raise ValueError(f"port {p} in {netloc!r} not in 0..65535")
+    return host, p
+
+
+def udp_socket(host: str, port: int, *, bind: bool, what: str) -> socket.socket:
+    """A non-blocking UDP socket for ``host`` (IPv4 or IPv6), bound to (host, port) if ``bind``.
+
+    Raises:
+        TelemetryError: ``unavailable``, saying what could not be opened and why.
+    """
+    try:
+        infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_DGRAM, flags=socket.AI_PASSIVE if bind else 0)
+        family, _, _, _, addr = infos[0]
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as e:
+        raise TelemetryError("unavailable", f"{what}: cannot resolve host {host!r}: {e}") from None
+    try:
+        if bind:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind(addr)
+        sock.setblocking(False)
+    except OSError as e:
+        sock.close()
+        raise TelemetryError("unavailable", f"{what}: cannot listen on UDP port {port}: {e.strerror or e}") from None
+    return sock

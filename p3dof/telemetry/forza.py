@@ -9,7 +9,7 @@ import math
 import struct
 
 from .base import UdpListener
-from .sample import GameState, TelemetryError, TelemetrySample
+from .sample import GameState, TelemetryError, TelemetrySample, require_finite
 
 __all__ = ["FORZA_SIZES", "FORZA_SLED", "ForzaSource", "decode_forza", "encode_forza"]
 
@@ -30,6 +30,7 @@ def decode_forza(data: bytes, t: float | None = None) -> TelemetrySample:
     if kind is None:
         raise TelemetryError("bad_size", f"Forza packet of {len(data)} bytes; expected 232, 311 or 324")
     v = FORZA_SLED.unpack_from(data, 0)
+    require_finite("Forza", v[2:17])
     is_race_on, ts_ms = v[0], v[1]
     axr, ayu, azf = v[5], v[6], v[7]
     vx, vy, vz = v[8], v[9], v[10]
@@ -71,6 +72,7 @@ def encode_forza(
 
 
 class ForzaSource(UdpListener):
+    game = "Forza (Data Out)"
     default_port = 5300
 
     def decode(self, data: bytes) -> TelemetrySample:

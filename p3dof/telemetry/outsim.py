@@ -9,7 +9,7 @@ import math
 import struct
 
 from .base import UdpListener
-from .sample import TelemetryError, TelemetrySample
+from .sample import TelemetryError, TelemetrySample, require_finite
 
 __all__ = ["OUTSIM", "OutSimSource", "decode_outsim", "encode_outsim"]
 
@@ -26,6 +26,7 @@ def decode_outsim(data: bytes) -> TelemetrySample:
     if len(data) not in (64, 68):
         raise TelemetryError("bad_size", f"OutSim packet of {len(data)} bytes; expected 64 or 68")
     v = OUTSIM.unpack_from(data, 0)
+    require_finite("OutSim", v[1:13])
     time_ms = v[0]
     w = v[1:4]
     heading, pitch, roll = v[4], v[5], v[6]
@@ -62,6 +63,7 @@ def encode_outsim(
 
 
 class OutSimSource(UdpListener):
+    game = "LFS / BeamNG (OutSim)"
     default_port = 4123
 
     def decode(self, data: bytes) -> TelemetrySample:

@@ -9,16 +9,26 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import zlib
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import IO, Any
 from urllib.parse import urlparse
 
+from ..outputs import CsvStream
 from .base import Source
 from .sample import CSV_COLUMNS, GameState, TelemetryError, TelemetrySample
 
-__all__ = ["SAMPLE_PATH", "ReplaySource", "read_recording", "record", "write_recording"]
+__all__ = [
+    "SAMPLE_PATH",
+    "ReplaySource",
+    "open_recording",
+    "read_recording",
+    "record",
+    "sample_row",
+    "write_recording",
+]
 
 SAMPLE_PATH = Path(__file__).resolve().parent.parent / "data" / "sample_lap.csv.gz"
 """The bundled 50 s synthetic driving session."""
@@ -30,60 +40,74 @@ def _open_text(path: Path) -> IO[str]:
     return open(path, encoding="utf-8")
 
 
+HEADER = (
+    "p3dof telemetry recording v1. Car axes ISO 8855: x forward, y left, z up.",
+    "accel: car acceleration without gravity; w: roll/pitch/yaw rates; roll>0 right side down,",
+    "pitch>0 nose down. state: 0 driving, 1 paused, 2 in pit, 3 menu. Floats: exact (repr).",
+)
+
+
 def read_recording(path: str | Path) -> tuple[list[TelemetrySample], Counter]:
-    """Read a recording; rows that do not parse are skipped and counted by reason.
+    """Read a recording; rows that do not parse are skipped and counted by reason. A file cut short
+    (a crash while recording, a truncated download) keeps the rows before the cut and counts
+    ``truncated``.
 
     Raises:
-        TelemetryError: The file lacks a column (``missing_column``, named in the message).
+        TelemetryError: The file is missing (``missing_file``), unreadable or not a recording
+            (``unreadable``), or lacks a column (``missing_column``, named in the message).
     """
     path = Path(path)
-    if not path.exists():
+    if not path.is_file():
         raise TelemetryError("missing_file", f"no such recording: {path}")
     rejected: Counter = Counter()
-    out = []
-    with _open_text(path) as f:
-        lines = (ln for ln in f if not ln.startswith("#"))
-        reader = csv.DictReader(lines)
-        cols = reader.fieldnames or []
-        for c in CSV_COLUMNS:
-            if c not in cols:
-                raise TelemetryError(
-                    "missing_column", f"{path}: column {c!r} missing; the header must have {', '.join(CSV_COLUMNS)}"
+    out: list[TelemetrySample] = []
+    try:
+        with _open_text(path) as f:
+            lines = (ln for ln in f if not ln.startswith("#"))
+            reader = csv.DictReader(lines)
+            cols = reader.fieldnames or []
+            for c in CSV_COLUMNS:
+                if c not in cols:
+                    raise TelemetryError(
+                        "missing_column",
+                        f"{path}: column {c!r} missing; the header must have {', '.join(CSV_COLUMNS)}",
+                    )
+            for row in reader:
+                try:
+                    v = [float(row[c]) for c in CSV_COLUMNS]
+                    state = GameState(int(v[11]))
+                except (TypeError, ValueError, OverflowError):
+                    rejected["malformed_row"] += 1
+                    continue
+                out.append(
+                    TelemetrySample(v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8], v[9]), v[10], state)
                 )
-        for row in reader:
-            try:
-                v = [float(row[c]) for c in CSV_COLUMNS]
-                state = GameState(int(v[11]))
-            except (TypeError, ValueError):
-                rejected["malformed_row"] += 1
-                continue
-            out.append(TelemetrySample(v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8], v[9]), v[10], state))
+    except TelemetryError:
+        raise
+    except (OSError, EOFError, UnicodeDecodeError, csv.Error, zlib.error) as e:
+        if not out:
+            raise TelemetryError("unreadable", f"{path}: not a readable recording ({type(e).__name__}: {e})") from None
+        rejected["truncated"] += 1
     return out, rejected
+
+
+def sample_row(s: TelemetrySample) -> list[float | int]:
+    """The CSV row of a sample (columns :data:`~p3dof.telemetry.sample.CSV_COLUMNS`)."""
+    return [float(x) for x in s.as_row()[:-1]] + [int(s.state)]
+
+
+def open_recording(path: str | Path, comment: str = "", flush_interval: float = 1.0) -> CsvStream:
+    """A :class:`~p3dof.outputs.CsvStream` for a recording (header and columns written), to
+    :meth:`~p3dof.outputs.CsvStream.write` ``sample_row(s)`` into as samples arrive."""
+    return CsvStream(path, CSV_COLUMNS, (*HEADER, *comment.splitlines()), flush_interval)
 
 
 def write_recording(path: str | Path, samples: Iterable[TelemetrySample], comment: str = "") -> int:
     """Write samples as a recording CSV (``.gz`` compresses). Returns the number of rows."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    f: IO[str]
-    if path.suffix == ".gz":
-        f = io.TextIOWrapper(gzip.GzipFile(path, "wb", mtime=0), encoding="utf-8", newline="")
-    else:
-        f = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 - closed by the with below
-    n = 0
-    with f:
-        f.write("# p3dof telemetry recording v1. Car axes ISO 8855: x forward, y left, z up.\n")
-        f.write("# accel: car acceleration without gravity; w: roll/pitch/yaw rates; roll>0 right side down,\n")
-        f.write("# pitch>0 nose down. state: 0 driving, 1 paused, 2 in pit, 3 menu.\n")
-        if comment:
-            for line in comment.splitlines():
-                f.write(f"# {line}\n")
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(CSV_COLUMNS)
+    with open_recording(path, comment) as w:
         for s in samples:
-            w.writerow([f"{x:.6g}" for x in s.as_row()[:-1]] + [int(s.state)])
-            n += 1
-    return n
+            w.write(sample_row(s))
+        return w.rows
 
 
 class ReplaySource(Source):
@@ -136,23 +160,31 @@ class ReplaySource(Source):
         return out
 
 
-def record(source: Source, duration: float | None = None, poll_interval: float = 0.001) -> list[TelemetrySample]:
-    """Collect the samples a source yields until ``duration`` [s] passes, a replay is exhausted, or
-    Ctrl-C (KeyboardInterrupt ends the recording; the samples so far are returned).
+def record(
+    source: Source,
+    sink: Callable[[TelemetrySample], None],
+    duration: float | None = None,
+    poll_interval: float = 0.001,
+) -> int:
+    """Pass every sample a source yields to ``sink`` until ``duration`` [s] passes, a replay is
+    exhausted, or Ctrl-C / SIGTERM (a KeyboardInterrupt ends the recording cleanly). The source is
+    opened and closed here. Returns the number of samples.
 
-    The source is opened and closed here.
+    Typical ``sink``: ``lambda s: stream.write(sample_row(s))`` on :func:`open_recording`.
     """
     import time
 
-    samples: list[TelemetrySample] = []
+    n = 0
     t0 = time.monotonic()
     try:
         with source:
             while duration is None or time.monotonic() - t0 < duration:
-                samples.extend(source.poll(time.monotonic() - t0))
+                for s in source.poll(time.monotonic() - t0):
+                    sink(s)
+                    n += 1
                 if source.replay and source.exhausted:
                     break
                 time.sleep(poll_interval)
     except KeyboardInterrupt:
         pass
-    return samples
+    return n

@@ -6,29 +6,23 @@ import enum
 import math
 from dataclasses import dataclass
 
-from ..exceptions import P3dofError
+from ..exceptions import TelemetryError
 
 __all__ = [
     "CSV_COLUMNS",
     "DEFAULT_SIGNS",
+    "LIMITS",
     "AxisSigns",
     "G",
     "GameState",
     "TelemetryError",
     "TelemetrySample",
+    "require_finite",
     "validate",
 ]
 
 G = 9.80665
 """Standard gravity [m/s^2] (telemetry often comes in g)."""
-
-
-class TelemetryError(P3dofError):
-    """A telemetry packet or record is malformed (kept: ``reason`` for counting)."""
-
-    def __init__(self, reason: str, detail: str = "") -> None:
-        self.reason = reason
-        super().__init__(f"{reason}: {detail}" if detail else reason)
 
 
 @dataclass(frozen=True)
@@ -94,16 +88,41 @@ CSV_COLUMNS = (
 )
 
 
+LIMITS = {"t": 1e9, "accel": 500.0, "angular_velocity": 100.0, "orientation": 1e4, "speed": 1000.0}
+"""Plausibility bounds (absolute values): time [s], acceleration [m/s^2] (about 50 g), angular
+velocity [rad/s], orientation [rad] (unwrapped headings allowed), speed [m/s]. A sample beyond
+them is rejected as ``out_of_range``."""
+
+_NAMES = ("t", "ax", "ay", "az", "wx", "wy", "wz", "roll", "pitch", "yaw", "speed")
+
+
+def require_finite(what: str, values: tuple[float, ...] | list[float]) -> None:
+    """Raise ``TelemetryError("nonfinite")`` if a raw decoded field is NaN or infinite (decoders call
+    it before any arithmetic on the fields)."""
+    if not all(math.isfinite(v) for v in values):
+        raise TelemetryError("nonfinite", f"{what}: non-finite field in the packet")
+
+
 def validate(s: TelemetrySample, last_t: float | None = None) -> None:
     """Raise :class:`TelemetryError` if a sample must not reach the cueing.
 
-    Reasons: ``nonfinite`` (a NaN/inf field), ``time_backwards``, ``bad_state``.
+    Reasons: ``nonfinite`` (a NaN/inf field), ``out_of_range`` (beyond :data:`LIMITS`),
+    ``time_backwards``, ``bad_state``.
     """
-    vals = [s.t, *s.accel, *s.angular_velocity, *s.orientation, s.speed]
+    try:
+        vals = [float(v) for v in (s.t, *s.accel, *s.angular_velocity, *s.orientation, s.speed)]
+    except (TypeError, ValueError):
+        raise TelemetryError("malformed", "fields must be numbers") from None
+    if len(vals) != len(_NAMES):
+        raise TelemetryError("malformed", f"{len(vals)} fields, expected {len(_NAMES)}")
     if not all(math.isfinite(v) for v in vals):
-        names = ["t", "ax", "ay", "az", "wx", "wy", "wz", "roll", "pitch", "yaw", "speed"]
-        bad = [n for n, v in zip(names, vals) if not math.isfinite(v)]
+        bad = [n for n, v in zip(_NAMES, vals) if not math.isfinite(v)]
         raise TelemetryError("nonfinite", f"non-finite field(s) {', '.join(bad)}")
+    bounds = [LIMITS["t"]] + [LIMITS["accel"]] * 3 + [LIMITS["angular_velocity"]] * 3 + [LIMITS["orientation"]] * 3
+    bounds.append(LIMITS["speed"])
+    over = [f"{n}={v:.4g}" for n, v, b in zip(_NAMES, vals, bounds) if abs(v) > b]
+    if over:
+        raise TelemetryError("out_of_range", f"implausible field(s) {', '.join(over)}")
     if last_t is not None and s.t < last_t:
         raise TelemetryError("time_backwards", f"t={s.t:.6f} s after t={last_t:.6f} s")
     if s.state not in GameState.__members__.values():
