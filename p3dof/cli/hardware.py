@@ -76,7 +76,7 @@ def cmd_device(args: argparse.Namespace) -> int:
 
     if args.action == "jog":
         if args.motor not in (1, 2, 3):
-            raise InvalidInputError("--motor", args.motor, "jog needs --motor 1, 2 or 3")
+            raise InvalidInputError("--motor", args.motor, "jog needs --motor 1, 2 or 3 (which motor to move)")
         lim = math.degrees(MotorLimits().position)
         if abs(args.deg) > lim:
             raise InvalidInputError("--deg", args.deg, f"beyond the motor limit +/-{lim:g} deg; nothing was moved")

@@ -108,7 +108,7 @@ def _open_error(url: str, e: Exception) -> str:
             "(Linux: sudo usermod -aG dialout $USER, then log in again)"
         )
     if no == errno.ENOENT or "No such file" in msg or "could not open port" in msg:
-        return f"cannot open {url}: no such port (is the board plugged in? `p3dof device list`-style tools: pyserial-ports)"
+        return f"cannot open {url}: no such port (is the board plugged in? list the ports with `python -m serial.tools.list_ports`)"
     if "Connection refused" in msg or no == errno.ECONNREFUSED:
         return f"cannot open {url}: connection refused (is the emulator or device server running?)"
     if "Device or resource busy" in msg or no == errno.EBUSY:
@@ -395,7 +395,11 @@ class Device:
             for f in self.parser.feed(data):
                 if self._dispatch(f):
                     self._last_rx = time.monotonic()  # alive = a valid frame, not a byte
-        silent = data is None or time.monotonic() - self._last_rx > self.timeout
+        # while (re)handshaking, give the handshake its retries before calling the link dead again
+        limit = (
+            self.timeout if self._connected.is_set() else self.timeout + 3 * (self.retries + 1) * self.retry_interval
+        )
+        silent = data is None or time.monotonic() - self._last_rx > limit
         if silent and not self._stop.is_set():
             self._reconnect()
 

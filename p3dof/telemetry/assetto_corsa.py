@@ -284,7 +284,10 @@ class ACUdpSource(Source):
             if ok is not None:
                 out.append(ok)
         if mono - self._last_rx > self.timeout and mono >= self._next_try:
-            log.warning("%s: no data for %.1f s, handshaking again", self.url, mono - self._last_rx)
+            # before the first connection the pipeline's "waiting for ..." notice speaks for it
+            (log.warning if self.session is not None else log.debug)(
+                "%s: no data for %.1f s, handshaking again", self.url, mono - self._last_rx
+            )
             if not self._handshake(wait=0.0):
                 self._next_try = mono + self._backoff
                 self._backoff = min(self.max_backoff, self._backoff * 2)

@@ -1,0 +1,131 @@
+"""Bad command lines and bad environments: one clear line on stderr, a documented exit code, never a
+traceback. (The exit codes are listed in ``p3dof --help``.)"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from p3dof.cli import main
+
+USAGE, ERROR, UNREACHABLE, DEVICE, NO_TELEMETRY, IO = 64, 1, 2, 4, 5, 74
+
+CASES = [
+    ("ik --heave nan", USAGE, "finite"),
+    ("ik --heave inf", USAGE, "finite"),
+    ("ik --l2 1e308", USAGE, "--l2"),
+    ("ik --R 0", USAGE, "--R"),
+    ("ik --motor-limit 200", USAGE, "--motor-limit"),
+    ("ik --l2 30", ERROR, "too short"),
+    ("ik --heave -80", UNREACHABLE, "motor limit"),
+    ("fk --motors 0 0 nan", USAGE, "finite"),
+    ("fk --motors 0 0 60", UNREACHABLE, "leg 3"),
+    ("fk --motors 1 2", USAGE, "expected 3"),
+    ("fk --motors 0 0 0 --engine nope", USAGE, "invalid choice"),
+    ("urdf --out /proc/nowhere/x.urdf", IO, "/proc/nowhere"),
+    ("urdf --out /tmp", IO, "directory"),
+    ("workspace --out /proc/p3dof-nowhere", IO, "/proc/p3dof-nowhere"),
+    ("demo --duration -1", USAGE, "> 0"),
+    ("demo --duration inf", USAGE, "finite"),
+    ("demo --duration nan", USAGE, "finite"),
+    ("demo --duration 0", USAGE, "> 0"),
+    ("demo --duration 1 --out /proc/p3dof-nowhere", IO, "cannot create output folder"),
+    ("demo --duration 1 --profile /nonexistent.toml", ERROR, "cannot read the cueing profile"),
+    ("demo --duration 1 --rate 0", USAGE, "--rate"),
+    ("demo --duration 1 --rate 1e9", USAGE, "--rate"),
+    ("demo --duration 1 --watchdog nan", USAGE, "--watchdog"),
+    ("demo --duration 1 --watchdog -1", USAGE, "--watchdog"),
+    ("demo --duration 1 --solver nope", ERROR, "available: closed-form"),
+    ("demo --duration 1 --out /etc/passwd", IO, "choose another --out"),
+    ("run --source file:///nonexistent/lap.csv.gz --duration 1", IO, "no such recording"),
+    ("run --source udp://x --duration 1", ERROR, "available:"),
+    ("run --source forza://:99999 --duration 1", ERROR, "not in 0..65535"),
+    ("run --source forza://:abc --duration 1", ERROR, "bad port"),
+    ("run --source forza://::1:5300 --duration 0.3", ERROR, "brackets"),
+    ("run --source forza://[::1]:0 --duration 0.3", NO_TELEMETRY, "no telemetry received"),
+    ("run --source forza://192.0.2.1:5300 --duration 0.3", ERROR, "cannot listen"),
+    ("run --source ac-udp://:9996 --duration 1", ERROR, "needs the game's host"),
+    ("run --source ac-shm:// --duration 1", ERROR, "Windows"),
+    ("run --source sample --duration 1 --device /dev/ttyNOPE0", DEVICE, "no such port"),
+    ("run --source sample --duration 1 --device socket://127.0.0.1:1", DEVICE, "connection refused"),
+    ("run --source sample --duration 1 --device bogus://x", DEVICE, "cannot open"),
+    ("run --source sample --duration -5", USAGE, "> 0"),
+    ("record --source sample --out /proc/nowhere/lap.csv", IO, "cannot create folder"),
+    ("record --source sample --out /tmp", IO, "is a folder"),
+    ("record --source file:///nonexistent.csv --out {tmp}/x.csv", IO, "no such recording"),
+    ("device status socket://127.0.0.1:1", DEVICE, "connection refused"),
+    ("device status /dev/ttyNOPE", DEVICE, "no such port"),
+    ("device jog socket://127.0.0.1:1 --motor 1 --deg 90", ERROR, "beyond the motor limit"),
+    ("device jog socket://127.0.0.1:1 --motor 4 --deg 10", USAGE, "invalid choice"),
+    ("device jog socket://127.0.0.1:1 --deg 10", ERROR, "jog needs --motor"),
+    ("device park socket://127.0.0.1:1 --timeout nan", USAGE, "finite"),
+    ("emulate --drop 2 --duration 0.1", USAGE, "probability"),
+    ("emulate --corrupt -1 --duration 0.1", USAGE, "probability"),
+    ("emulate --tcp 99999 --duration 0.1", USAGE, "0..65535"),
+    ("fake-ac --port 99999", USAGE, "0..65535"),
+    ("scene --out /proc/nowhere", IO, "/proc/nowhere"),
+    ("reference-poses --out /proc/nowhere/x.yaml", IO, "/proc/nowhere"),
+    ("nosuchcommand", USAGE, "invalid choice"),
+]
+
+
+@pytest.mark.parametrize(("line", "code", "words"), CASES, ids=[c[0] for c in CASES])
+def test_bad_line_gives_one_clear_line(line, code, words, capsys, tmp_path):
+    rc = main(line.format(tmp=tmp_path).split())
+    out, err = capsys.readouterr()
+    assert rc == code, (rc, err)
+    assert "Traceback" not in err + out
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("p3dof"), err
+    assert words in last, last
+
+
+def test_profile_values_are_range_checked(tmp_path, capsys):
+    for text, key in (
+        ("[heave]\nhp_omega_radps = -1.0\n", "heave.hp_omega_radps"),
+        ("[tilt]\nmax_tilt_deg = 90\n", "tilt.max_tilt_deg"),
+        ("not toml [[[", "not a valid TOML"),
+        ("[nope]\nx = 1\n", "unknown profile section"),
+        ("heave = 3\n", "table"),
+    ):
+        f = tmp_path / "p.toml"
+        f.write_text(text)
+        rc = main(["demo", "--duration", "0.1", "--profile", str(f)])
+        err = capsys.readouterr().err
+        assert rc == 1 and key in err and "Traceback" not in err, err
+
+
+def test_help_documents_the_exit_codes(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for code in ("64", "74", "4 ", "5 ", "2 "):
+        assert f"\n  {code}" in out, code
+
+
+def test_internal_errors_are_one_line_unless_debugging(monkeypatch, capsys):
+    from p3dof.cli import kinematics
+
+    def boom(args):
+        raise ZeroDivisionError("oops")
+
+    monkeypatch.setattr(kinematics, "cmd_urdf", boom)
+    from p3dof.cli import build_parser
+
+    monkeypatch.setattr("p3dof.cli.build_parser", lambda: _with(build_parser(), boom))
+    rc = main(["urdf"])
+    err = capsys.readouterr().err
+    assert rc == 70 and "internal error: ZeroDivisionError: oops" in err and "Traceback" not in err
+
+
+def _with(parser, func):
+    parser.set_defaults()
+    for action in parser._subparsers._group_actions:  # point the urdf command at func
+        action.choices["urdf"].set_defaults(func=func)
+    return parser
+
+
+def test_python_m_p3dof_entry_point():
+    r = subprocess.run([sys.executable, "-m", "p3dof", "ik", "--heave", "nan"], capture_output=True, text=True)
+    assert r.returncode == USAGE and "Traceback" not in r.stderr
