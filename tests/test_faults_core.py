@@ -238,3 +238,40 @@ def test_parser_finds_a_frame_between_garbage(pre, post, seq):
 def test_encoders_and_decoders_raise_protocol_error(call):
     with pytest.raises(P.ProtocolError):
         call()
+
+
+# ---------------------------------------------------------------------------- recordings
+
+
+def test_recordings_round_trip_exactly_for_long_sessions(tmp_path):
+    from p3dof.telemetry import read_recording, write_recording
+    from p3dof.telemetry.sample import TelemetrySample as S
+
+    t0 = 4.0e6 + 1.0 / 3.0  # a long session: 6 significant digits would collapse these
+    samples = [
+        S(t0 + i * 0.001, (0.1 + i * 1e-9, -2.0 / 3.0, 9.81), (1e-7, 0.0, 0.0), (0.0, 0.0, 3.0), 12.3) for i in range(5)
+    ]
+    for name in ("r.csv", "r.csv.gz"):
+        write_recording(tmp_path / name, samples)
+        back, rej = read_recording(tmp_path / name)
+        assert not rej and [s.as_row() for s in back] == [s.as_row() for s in samples]
+
+
+def test_a_live_source_that_stays_silent_is_announced():
+    from p3dof.pipeline import Pipeline
+    from p3dof.telemetry import open_source
+
+    notes: list[str] = []
+    src = open_source("forza://127.0.0.1:0")
+    pipe = Pipeline(src, notice=notes.append, notice_interval=0.4)
+    rep = pipe.run_realtime(duration=1.3)
+    assert len(notes) >= 2 and all(n.startswith("waiting for Forza (Data Out) on UDP 127.0.0.1:") for n in notes)
+    assert rep.summary.telemetry["accepted"] == 0 and rep.summary.limit_violations == 0
+
+
+def test_allow_empty_accepts_a_run_without_telemetry(capsys):
+    from p3dof.cli import main
+
+    assert main(["run", "--source", "forza://127.0.0.1:0", "--duration", "0.3"]) == 5
+    assert "no telemetry received" in capsys.readouterr().err
+    assert main(["run", "--source", "forza://127.0.0.1:0", "--duration", "0.3", "--allow-empty"]) == 0

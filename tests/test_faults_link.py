@@ -194,12 +194,55 @@ def test_runs_through_a_lossy_link_in_both_directions(tmp_path, seed):
 
 
 @pytest.mark.slow
-def test_ten_lossy_runs_in_a_row(tmp_path):
-    retries = 0
-    for seed in range(10, 20):
-        s = _run_through_lossy_link(tmp_path, seed)
-        retries += s["device"]["retries"]
-    print(f"10 runs through a lossy link: {retries} command retries in all")
+def test_ten_lossy_runs_in_a_row_into_p3dof_emulate(tmp_path):
+    """The done-when of issue 9: `p3dof emulate` flipping bits and dropping bytes both ways, ten
+    `p3dof run --device` sessions in a row, every command answered (exit 0, parked)."""
+    port = _free_tcp_port()
+    log = tmp_path / "emu.log"
+    faults = ["--drop", "0.002", "--corrupt", "0.002", "--tx-drop", "0.002", "--tx-corrupt", "0.002", "--seed", "5"]
+    emu = subprocess.Popen(
+        [*P3DOF, "emulate", "--tcp", str(port), *faults, "--log", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        time.sleep(2.0)
+        retries = 0
+        for i in range(10):
+            r = subprocess.run(
+                [
+                    *P3DOF,
+                    "run",
+                    "--source",
+                    "sample",
+                    "--duration",
+                    "2",
+                    "--device",
+                    f"socket://127.0.0.1:{port}",
+                    "--json",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+            assert r.returncode == 0 and "Traceback" not in r.stderr, (i, r.stdout[-500:], r.stderr[-2000:])
+            s = json.loads(r.stdout)
+            assert s["limit_violations"] == 0 and s["device"]["setpoints_sent"] > 100, s
+            retries += s["device"]["retries"]
+        print(f"10 runs through a lossy link into p3dof emulate: {retries} command retries in all")
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        out, err = emu.communicate(timeout=20)
+    assert emu.returncode == 0 and "CRC errors" in out, err
+
+
+def _free_tcp_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
 
 
 # ------------------------------------------------------------------------------- signals

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ._common import count, finite, port, positive, probability, ranged
+from ._common import count, finite, port, positive, probability, ranged, say
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -84,33 +84,41 @@ def cmd_device(args: argparse.Namespace) -> int:
     dev.open()
     rc = 0
     try:
-        if args.action == "home":
-            ok = dev.home(timeout=args.timeout)
-            print("home reached" if ok else "home NOT reached within the timeout")
-            rc = 0 if ok else 1
-        elif args.action == "park":
-            ok = dev.park(timeout=args.timeout)
-            print("parked" if ok else "park NOT completed within the timeout")
-            rc = 0 if ok else 1
-        elif args.action == "jog":
-            s = dev.request_status()
-            goal = np.array(s.positions) * dev.step_angle if s else np.zeros(3)
-            goal[args.motor - 1] = math.radians(args.deg)
-            ok = dev.move_to(goal, timeout=args.timeout)
-            pos = dev.positions
-            at = math.degrees(pos[args.motor - 1]) if pos is not None else float("nan")
-            print(
-                f"motor {args.motor} at {at:+.3f} deg (steps of {math.degrees(dev.step_angle):.3f} deg)"
-                + ("" if ok else "; NOT reached within the timeout")
-            )
-            rc = 0 if ok else 1
-        else:
-            dev.request_status()
-            _print_status(args.url, dev.report(), args.json)
+        rc = _device_action(dev, args)
+    except KeyboardInterrupt:  # Ctrl-C / SIGTERM / SIGHUP: stop here, close the port cleanly
+        say(f"interrupted: {args.action} stopped")
     finally:
         # jog leaves the motor where it was sent (the device's own watchdog eases it home after its
         # timeout); the other actions leave the platform parked or untouched.
         dev.close(park=False)
+    return rc
+
+
+def _device_action(dev: Any, args: argparse.Namespace) -> int:
+    rc = 0
+    if args.action == "home":
+        ok = dev.home(timeout=args.timeout)
+        print("home reached" if ok else "home NOT reached within the timeout")
+        rc = 0 if ok else 1
+    elif args.action == "park":
+        ok = dev.park(timeout=args.timeout)
+        print("parked" if ok else "park NOT completed within the timeout")
+        rc = 0 if ok else 1
+    elif args.action == "jog":
+        s = dev.request_status()
+        goal = np.array(s.positions) * dev.step_angle if s else np.zeros(3)
+        goal[args.motor - 1] = math.radians(args.deg)
+        ok = dev.move_to(goal, timeout=args.timeout)
+        pos = dev.positions
+        at = math.degrees(pos[args.motor - 1]) if pos is not None else float("nan")
+        print(
+            f"motor {args.motor} at {at:+.3f} deg (steps of {math.degrees(dev.step_angle):.3f} deg)"
+            + ("" if ok else "; NOT reached within the timeout")
+        )
+        rc = 0 if ok else 1
+    else:
+        dev.request_status()
+        _print_status(args.url, dev.report(), args.json)
     return rc
 
 
