@@ -17,6 +17,7 @@ import math
 import shutil
 import subprocess
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,7 @@ from numpy.typing import ArrayLike
 from .kinematics import Platform
 from .values import Pose
 
-__all__ = ["chromium_path", "draw_platform", "reference_scene", "screenshot"]
+__all__ = ["ReferenceCheck", "chromium_path", "draw_platform", "reference_scene", "screenshot"]
 
 _COLORS = {"steel": 0x9A9AA5, "rod": 0xD0D0D6, "plate": 0x3F5A8C, "base": 0x555555, "ref": 0xE0202A, "motor": 0x222222}
 
@@ -101,14 +102,22 @@ def draw_platform(
     vis["seat_back"].set_transform(T @ tf.translation_matrix([-0.18, 0, 0.17]))
 
 
+@dataclass(frozen=True)
+class ReferenceCheck:
+    """One reference pose in the scene: its name and the largest distance [m] between p3dof's C_n
+    (closed-form IK of the reference plate pose) and MuJoCo's reference C_n."""
+
+    name: str
+    max_dC_m: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "max_dC_m": self.max_dC_m}
+
+
 def reference_scene(
     vis: Any = None, platform: Platform | None = None, spacing: float = 0.85
-) -> tuple[Any, list[dict[str, Any]]]:
-    """Draw all reference poses in a grid; return (visualizer, report rows).
-
-    Each row: name, the largest distance [m] between p3dof's C_n (closed-form IK of the reference
-    pose) and MuJoCo's reference C_n.
-    """
+) -> tuple[Any, list[ReferenceCheck]]:
+    """Draw all reference poses in a grid; return (visualizer, one :class:`ReferenceCheck` each)."""
     meshcat, g, tf = _meshcat()
     from . import reference
 
@@ -118,7 +127,7 @@ def reference_scene(
             vis = meshcat.Visualizer()
     refs = reference.load()
     cols = 4
-    rows = []
+    rows: list[ReferenceCheck] = []
     for i, ref in enumerate(refs):
         off = np.array([-(i // cols) * spacing, (i % cols - (cols - 1) / 2) * spacing, 0.0])
         sol = platform.inverse(ref.pose.target)
@@ -127,9 +136,7 @@ def reference_scene(
         for n in range(3):
             node["cad"][f"C{n + 1}"].set_object(g.Sphere(0.03), g.MeshLambertMaterial(color=_COLORS["ref"]))
             node["cad"][f"C{n + 1}"].set_transform(tf.translation_matrix(off + ref.ball_points[n]))
-        rows.append(
-            {"name": ref.name, "max_dC_m": float(np.max(np.linalg.norm(sol.ball_points - ref.ball_points, axis=1)))}
-        )
+        rows.append(ReferenceCheck(ref.name, float(np.max(np.linalg.norm(sol.ball_points - ref.ball_points, axis=1)))))
     # meshcat's camera lives in a y-up frame: position (x, height, -y)
     vis["/Cameras/default/rotated/<object>"].set_property("position", [1.3, 1.5, 0.0])
     vis["/Grid"].set_property("visible", False)

@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,7 +33,22 @@ def trajectory(n: int, dt: float) -> list[p3dof.Target]:
     ]
 
 
-def run(steps: int = 2000, solves: int = 100) -> list[dict]:
+@dataclass(frozen=True)
+class SolverFigures:
+    """What one backend did on the benchmark (times on this machine, deviations vs the closed form)."""
+
+    solver: str
+    step_median_us: float
+    step_p99_us: float
+    step_backend_median_us: float
+    solve_median_ms: float
+    solve_iterations_median: float
+    track_max_dev_deg: float
+    solve_max_dev_deg: float
+    max_closure_m: float
+
+
+def run(steps: int = 2000, solves: int = 100) -> list[SolverFigures]:
     platform = p3dof.Platform()
     dt = 0.01
     traj = trajectory(steps, dt)
@@ -42,7 +58,7 @@ def run(steps: int = 2000, solves: int = 100) -> list[dict]:
         t = p3dof.Target(*rng.uniform([-0.05, -0.25, -0.25], [0.05, 0.25, 0.25]))
         with contextlib.suppress(p3dof.UnreachableError):
             goals.append((t, platform.inverse(t).motor_angles))
-    rows = []
+    rows: list[SolverFigures] = []
     for name in solvers.available():
         s = solvers.create(name, platform)
         wall, core, dev, clo = [], [], 0.0, 0.0
@@ -63,17 +79,17 @@ def run(steps: int = 2000, solves: int = 100) -> list[dict]:
             sdev = max(sdev, float(np.max(np.abs(r.motor_angles - ref))))
             iters.append(r.iterations)
         rows.append(
-            {
-                "solver": name,
-                "step_median_us": float(np.median(wall) * 1e6),
-                "step_p99_us": float(np.percentile(wall, 99) * 1e6),
-                "step_backend_median_us": float(np.median(core) * 1e6),
-                "solve_median_ms": float(np.median(st) * 1e3),
-                "solve_iterations_median": float(np.median(iters)),
-                "track_max_dev_deg": math.degrees(dev),
-                "solve_max_dev_deg": math.degrees(sdev),
-                "max_closure_m": clo,
-            }
+            SolverFigures(
+                solver=name,
+                step_median_us=float(np.median(wall) * 1e6),
+                step_p99_us=float(np.percentile(wall, 99) * 1e6),
+                step_backend_median_us=float(np.median(core) * 1e6),
+                solve_median_ms=float(np.median(st) * 1e3),
+                solve_iterations_median=float(np.median(iters)),
+                track_max_dev_deg=math.degrees(dev),
+                solve_max_dev_deg=math.degrees(sdev),
+                max_closure_m=clo,
+            )
         )
     return rows
 
@@ -90,9 +106,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     for r in rows:
         print(
-            f"{r['solver']:<14}{r['step_median_us']:>14.1f}{r['step_p99_us']:>10.1f}{r['step_backend_median_us']:>14.1f}"
-            f"{r['solve_median_ms']:>12.3f}{r['solve_iterations_median']:>7.0f}{r['track_max_dev_deg']:>17.2e}"
-            f"{r['solve_max_dev_deg']:>17.2e}{r['max_closure_m']:>13.1e}"
+            f"{r.solver:<14}{r.step_median_us:>14.1f}{r.step_p99_us:>10.1f}{r.step_backend_median_us:>14.1f}"
+            f"{r.solve_median_ms:>12.3f}{r.solve_iterations_median:>7.0f}{r.track_max_dev_deg:>17.2e}"
+            f"{r.solve_max_dev_deg:>17.2e}{r.max_closure_m:>13.1e}"
         )
 
 

@@ -92,3 +92,20 @@ def test_console_script_installed():
     assert exe, "the p3dof console script is not installed next to this interpreter"
     r = subprocess.run([exe, "ik", "--json"], capture_output=True, text=True, check=True)
     assert json.loads(r.stdout)["motor_angles_deg"] == [0.0, 0.0, 0.0]
+
+
+def test_ik_json_always_names_the_solver(capsys):
+    for extra, name in (((), "closed-form"), (("--solver", "newton"), "newton")):
+        rc, out, _ = run(capsys, "ik", "--heave", "10", "--json", *extra)
+        assert rc == 0 and json.loads(out)["solver"] == name
+
+
+def test_fk_json_is_rounded(capsys):
+    from p3dof.cli.kinematics import FK_DECIMALS
+
+    rc, out, _ = run(capsys, "fk", "--motors", "10", "-5", "15", "--json")
+    d = json.loads(out)
+    values = [*d["knee_angles_deg"], *d["pose"].values(), *(x for p in d["ball_points_mm"] for x in p)]
+    assert all(round(v, FK_DECIMALS) == v for v in values)
+    assert all(len(repr(v).split(".")[-1]) <= FK_DECIMALS for v in values if "e" not in repr(v))
+    assert "-0.0" not in out

@@ -21,7 +21,11 @@ def cmd_scene(args: argparse.Namespace) -> int:
         html.write_text(vis.static_html())
     finally:
         scene.close(vis)
-    res: dict[str, Any] = {"html": str(html), "poses": rows, "max_dC_m": max(r["max_dC_m"] for r in rows)}
+    res: dict[str, Any] = {
+        "html": str(html),
+        "poses": [r.as_dict() for r in rows],
+        "max_dC_m": max(r.max_dC_m for r in rows),
+    }
     if args.screenshot:
         res["png"] = str(scene.screenshot(html, out / "reference_poses.png"))
     if args.json:
@@ -29,7 +33,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
     else:
         print("reference poses: p3dof closed form (links) vs MuJoCo-assembled reference (red C_n spheres)")
         for r in rows:
-            print(f"  {r['name']:<26} max |C_n(p3dof) - C_n(reference)| = {r['max_dC_m']:.2e} m")
+            print(f"  {r.name:<26} max |C_n(p3dof) - C_n(reference)| = {r.max_dC_m:.2e} m")
         print(f"  wrote {html}" + (f" and {res['png']}" if "png" in res else ""))
     return 0
 

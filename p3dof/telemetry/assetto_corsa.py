@@ -270,17 +270,7 @@ class ACUdpSource(Source):
             self._last_rx = time.monotonic()
             if len(data) == AC_HANDSHAKE_RESPONSE.size:
                 continue  # a late handshake answer
-            try:
-                s = decode_ac_carinfo(data, self._last_rx - self._t0, self.signs)
-            except TelemetryError as e:
-                self.stats.received += 1
-                self._reject(e.reason, str(e))
-                continue
-            except Exception as e:  # a bad packet is a counted rejection, never the end of a run
-                self.stats.received += 1
-                self._reject("decode_error", f"{type(e).__name__}: {e}")
-                continue
-            ok = self._accept(s)
+            ok = self._ingest(decode_ac_carinfo, data, self._last_rx - self._t0, self.signs)
             if ok is not None:
                 out.append(ok)
         if mono - self._last_rx > self.timeout and mono >= self._next_try:
@@ -337,10 +327,5 @@ class ACSharedMemorySource(Source):
             return []
         self._last_packet = packet
         status = int.from_bytes(bytes(self._graph[4:8]), "little", signed=True)
-        try:
-            s = decode_ac_physics(page, time.monotonic() - self._t0, status)
-        except TelemetryError as e:
-            self._reject(e.reason, str(e))
-            return []
-        ok = self._accept(s)
+        ok = self._ingest(decode_ac_physics, page, time.monotonic() - self._t0, status)
         return [ok] if ok else []

@@ -11,6 +11,7 @@ import logging
 import socket
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -97,6 +98,23 @@ class Source:
         if n <= 3 or n % 1000 == 0:
             log.warning("%s: rejected sample (%s) %s [%d so far]", self.url, reason, detail, n)
 
+    def _ingest(
+        self, decode: Callable[..., TelemetrySample], *args: Any, restart_gap: float | None = None
+    ) -> TelemetrySample | None:
+        """Decode one packet and validate it: the sample, or None (a counted rejection). Whatever
+        the decoder raises is a rejection (``decode_error`` if it is not a TelemetryError)."""
+        try:
+            s = decode(*args)
+        except TelemetryError as e:
+            self.stats.received += 1
+            self._reject(e.reason, str(e))
+            return None
+        except Exception as e:  # a bad packet is a counted rejection, never the end of a run
+            self.stats.received += 1
+            self._reject("decode_error", f"{type(e).__name__}: {e}")
+            return None
+        return self._accept(s, restart_gap)
+
     def _accept(self, s: TelemetrySample, restart_gap: float | None = None) -> TelemetrySample | None:
         self.stats.received += 1
         if restart_gap is not None and self._last_t is not None and self._last_t - s.t > restart_gap:
@@ -166,17 +184,10 @@ class UdpListener(Source):
                 data = self.sock.recv(2048)
             except (BlockingIOError, InterruptedError):
                 break
-            try:
-                s = self.decode(data)
-            except TelemetryError as e:
-                self.stats.received += 1
-                self._reject(e.reason, str(e))
-                continue
-            except Exception as e:  # a bad packet is a counted rejection, never the end of a run
-                self.stats.received += 1
-                self._reject("decode_error", f"{type(e).__name__}: {e}")
-                continue
-            ok = self._accept(s, restart_gap=1.0)
+            except OSError as e:  # e.g. an ICMP error reported on the socket: not the end of a run
+                log.debug("%s: recv: %s", self.url, e)
+                break
+            ok = self._ingest(self.decode, data, restart_gap=1.0)
             if ok is not None:
                 out.append(ok)
         return out
