@@ -104,6 +104,7 @@ def test_fk_json_is_rounded(capsys):
     from p3dof.cli.kinematics import FK_DECIMALS
 
     rc, out, _ = run(capsys, "fk", "--motors", "10", "-5", "15", "--json")
+    assert rc == 0
     d = json.loads(out)
     values = [*d["knee_angles_deg"], *d["pose"].values(), *(x for p in d["ball_points_mm"] for x in p)]
     assert all(round(v, FK_DECIMALS) == v for v in values)
