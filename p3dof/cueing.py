@@ -21,6 +21,7 @@ import math
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -193,13 +194,16 @@ _RANGES: dict[str, tuple[float, float]] = {
 _SECTIONS = {"heave": HeaveSettings, "tilt": TiltSettings, "rotation": RotationSettings, "platform": PlatformSettings}
 
 
-def load_profile(path: str | Path | None = None) -> Profile:
-    """Read a TOML profile; missing keys take the defaults.
+def load_profile(path: str | Path | dict[str, Any] | None = None) -> Profile:
+    """Read a TOML profile (a path, or an already parsed table such as a rig file's inline
+    ``[cueing.profile]``); missing keys take the defaults.
 
     Raises:
         InvalidInputError: Unknown section or key (the message lists the valid ones), or a value of
             the wrong type / non-finite.
     """
+    if isinstance(path, dict):
+        return _profile_from(path)
     src = Path(path or DEFAULT_PROFILE_PATH)
     try:
         data = tomllib.loads(src.read_text())
@@ -207,6 +211,10 @@ def load_profile(path: str | Path | None = None) -> Profile:
         raise InvalidInputError("profile", str(src), f"cannot read the cueing profile: {e.strerror or e}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise InvalidInputError("profile", str(src), f"not a valid TOML file: {e}") from None
+    return _profile_from(data)
+
+
+def _profile_from(data: dict[str, Any]) -> Profile:
     prof = Profile()
     for sec, content in data.items():
         if not isinstance(content, dict):

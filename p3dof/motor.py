@@ -28,17 +28,19 @@ class StepperSettings:
         max_speed: [rad/s] (default 1.2 rad/s ~ 69 deg/s: the paper notes its stepper could not
             fully follow the desired angles).
         max_accel: [rad/s^2].
+        gear_ratio: Motor turns per crank turn (angles and speeds here are crank angles).
     """
 
     full_steps_per_rev: int = 200
     microsteps: int = 8
     max_speed: float = 1.2
     max_accel: float = 10.0
+    gear_ratio: float = 1.0
 
     @property
     def step_angle(self) -> float:
-        """One microstep [rad]."""
-        return 2.0 * math.pi / (self.full_steps_per_rev * self.microsteps)
+        """One microstep as a crank angle [rad] (through the gear)."""
+        return 2.0 * math.pi / (self.full_steps_per_rev * self.microsteps * self.gear_ratio)
 
 
 class StepperBank:

@@ -65,11 +65,24 @@ MOTORS_COLUMNS = (
 
 
 def command_law(
-    desired: np.ndarray, actual: np.ndarray, previous: np.ndarray, k: float, limits: MotorLimits, dt: float
+    desired: np.ndarray,
+    actual: np.ndarray,
+    previous: np.ndarray,
+    k: float,
+    limits: MotorLimits,
+    dt: float,
+    velocity: np.ndarray | None = None,
 ) -> np.ndarray:
     """The command sent to the motors: desired angles plus ``k`` times the tracking error (the paper's
-    gain), clamped to the limits and to ``rate * dt`` from the previous command [rad]."""
-    return limits.clamp(desired + k * (desired - actual), previous, dt).angles
+    gain), clamped to the limits, to ``rate * dt`` from the previous command [rad] and, with the
+    previous command ``velocity`` [rad/s], to the acceleration limit."""
+    return limits.clamp(desired + k * (desired - actual), previous, dt, velocity).angles
+
+
+def _smoothstep(x: float) -> float:
+    """0 -> 1 with zero slope at both ends (C1): the soft start's blend."""
+    x = min(1.0, max(0.0, x))
+    return x * x * (3.0 - 2.0 * x)
 
 
 @dataclass
@@ -188,6 +201,9 @@ class Pipeline:
             and the motor figures).
         max_rate: Shortcut: replaces ``limits.rate`` [rad/s].
         record: Keep arrays for plots / CSV (disable for endless live runs).
+        park: The pose the platform rests at when no telemetry drives it and parks at (default home).
+        ramp_time: On every start and resume (after a pause or telemetry loss) the target eases from
+            the park pose to the live cue over this long [s] (smoothstep; 0 disables).
     """
 
     def __init__(
@@ -203,6 +219,8 @@ class Pipeline:
         limits: MotorLimits | None = None,
         max_rate: float | None = None,
         record: bool = True,
+        park: Target | None = None,
+        ramp_time: float = 2.0,
         notice: Callable[[str], None] | None = None,
         notice_interval: float = 3.0,
         stream: CsvStream | None = None,
@@ -235,6 +253,12 @@ class Pipeline:
         self.dt = 1.0 / self.rate
         self.watchdog_timeout = float(watchdog_timeout)
         self.record = record
+        if not (isinstance(ramp_time, (int, float)) and math.isfinite(ramp_time) and 0.0 <= ramp_time <= 60.0):
+            raise InvalidInputError("ramp_time", ramp_time, "must be in [0, 60] s")
+        self.ramp_time = float(ramp_time)
+        self.park_pose = park if park is not None else Target()
+        self._park_angles = self.platform.inverse(self.park_pose, saturate=True).motor_angles
+        self.park_pose = self.platform.inverse(self.park_pose, saturate=True).target
         self.notice = notice
         self.notice_interval = notice_interval
         self.stream = stream
@@ -257,6 +281,8 @@ class Pipeline:
         self.last_valid = -math.inf
         self.commanded = np.zeros(3)
         self.actual = np.zeros(3)
+        self._cmd_v = np.zeros(3)
+        self._ramp_start = 0.0
         self._desired = np.zeros(3)
         self.counters = {
             "ticks": 0,
@@ -283,7 +309,13 @@ class Pipeline:
         active = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
         if active:
             assert s is not None
+            if not self._was_active:
+                self._ramp_start = now  # (re)start: ease in from the park pose, never a jump
             raw = self.cueing.update(s, self.dt)
+            a = _smoothstep((now - self._ramp_start) / self.ramp_time) if self.ramp_time > 0 else 1.0
+            if a < 1.0:
+                pk = self.park_pose
+                raw = Target(*(p + a * (c - p) for p, c in zip(pk.as_array(), raw.as_array())))
             target, sat = self.limiter(raw)
             self.counters["saturated"] += int(sat)
             self.counters["active_ticks"] += 1
@@ -291,7 +323,7 @@ class Pipeline:
             if self._was_active:
                 self.counters["watchdog_trips"] += 1
             self.cueing.reset()
-            raw = target = Target()
+            raw = target = self.park_pose
         self._was_active = active
         self._command(target, now)
         self._lat.append(time.perf_counter() - t0)
@@ -320,7 +352,8 @@ class Pipeline:
             if self.counters["solver_failures"] <= 3 or self.counters["solver_failures"] % 1000 == 0:
                 log.warning("t=%.3f s: solver step failed (%s); holding", now, e)
         prev = self.commanded
-        cmd = command_law(self._desired, self.actual, prev, self.k, self.limits, self.dt)
+        cmd = command_law(self._desired, self.actual, prev, self.k, self.limits, self.dt, self._cmd_v)
+        self._cmd_v = (cmd - prev) / self.dt
         # independent check of what leaves the pipeline
         self.counters["limit_violations"] += int(np.any(np.abs(cmd) > self.limits.position))
         self.counters["rate_violations"] += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
@@ -411,7 +444,8 @@ class Pipeline:
             self._next_notice = t + self.notice_interval
 
     def park(self, k: int = 0, wall0: float | None = None, timeout: float = 10.0, realtime: bool = True) -> bool:
-        """Ease the platform home within the rate limits; True when the motors are home."""
+        """Ease the platform to the park pose within the rate and acceleration limits; True when the
+        motors are there."""
         wall0 = time.monotonic() if wall0 is None else wall0
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -420,9 +454,11 @@ class Pipeline:
                 now = time.monotonic()
                 if now < due:
                     time.sleep(due - now)
-            self._command(Target(), k * self.dt)
+            self._command(self.park_pose, k * self.dt)
             k += 1
-            if np.max(np.abs(self.commanded)) < 1e-9 and np.max(np.abs(self.actual)) < 1e-3:
+            home = self._park_angles
+            if np.max(np.abs(self.commanded - home)) < 1e-9 and np.max(np.abs(self.actual - home)) < 1e-3:
+                self._cmd_v = np.zeros(3)
                 return True
         return False
 

@@ -235,6 +235,7 @@ class Solver(abc.ABC):
         self._referee = PinocchioModel.from_geometry(g)
         self._q = self._referee.home_configuration()
         self._v = np.zeros(3)  # last motor velocity [rad/s]
+        self._passive_cache: dict[bytes, list[PassiveViolation]] = {}
         self._setup()
         self.reset()
 
@@ -384,12 +385,12 @@ class Solver(abc.ABC):
         note = ""
         good = self._assembled(q, first=True, require_valid=self.passive == "reject")
         if good is not None and self.passive == "raise":
-            bad = self._passive_violations(good, self._referee.plate_pose(good))
+            bad = self._passive_violations(good)
             if bad:
                 v = bad[0]
                 raise PassiveJointError(v.joint, v.value, v.lower, v.upper)
         if good is None:
-            was_ok = not self._passive_violations(self._q, self._referee.plate_pose(self._q))
+            was_ok = not self._passive_violations(self._q)
             d = c.angles - m0
             for frac in (0.5, 0.25, 0.125, 0.0625):
                 trial = self._q.copy()
@@ -431,8 +432,8 @@ class Solver(abc.ABC):
                 return None
         if not np.isfinite(out).all():
             return None
-        if require_valid and self._passive_violations(out, self._referee.plate_pose(out)):
-            was_ok = not self._passive_violations(self._q, self._referee.plate_pose(self._q))
+        if require_valid and self._passive_violations(out):
+            was_ok = not self._passive_violations(self._q)
             if was_ok:
                 return None
         return out
@@ -442,7 +443,15 @@ class Solver(abc.ABC):
         roll, pitch, _ = euler_zyx(T[:3, :3])
         return np.array([T[2, 3] - self.platform.home_height - target.heave, roll - target.roll, pitch - target.pitch])
 
-    def _passive_violations(self, q: np.ndarray, pose: Pose) -> list[PassiveViolation]:
+    def _passive_violations(self, q: np.ndarray, pose: Pose | None = None) -> list[PassiveViolation]:
+        """Passive joints of q outside their ranges (memoised for the last two q: a step checks its
+        result and then reports it)."""
+        key = q.tobytes()
+        hit = self._passive_cache.get(key)
+        if hit is not None:
+            return hit
+        if pose is None:
+            pose = self._referee.plate_pose(q)
         out = []
         k = q[KNEE_Q]
         mis = self.platform.rod_end_misalignment(q[MOTOR_Q], k, pose.rotation)
@@ -451,6 +460,9 @@ class Solver(abc.ABC):
                 out.append(PassiveViolation(f"knee{n + 1}", float(k[n]), *self.knee_range))
             if not mis[n] <= self.max_misalignment:
                 out.append(PassiveViolation(f"rod_end{n + 1}", float(mis[n]), 0.0, self.max_misalignment))
+        if len(self._passive_cache) >= 2:
+            self._passive_cache.pop(next(iter(self._passive_cache)))
+        self._passive_cache[key] = out
         return out
 
     def _result(

@@ -23,8 +23,8 @@
 
 enum {
   T_HELLO = 0x01, T_SETPOINT = 0x02, T_ENABLE = 0x03, T_DISABLE = 0x04, T_HOME = 0x05, T_PARK = 0x06,
-  T_ESTOP = 0x07, T_CONFIGURE = 0x08, T_STATUS_REQUEST = 0x09, T_RESET_ESTOP = 0x0A,
-  T_HELLO_REPLY = 0x81, T_STATUS = 0x82, T_ACK = 0x83, T_NACK = 0x84
+  T_ESTOP = 0x07, T_CONFIGURE = 0x08, T_STATUS_REQUEST = 0x09, T_RESET_ESTOP = 0x0A, T_CONFIG_REQUEST = 0x0B,
+  T_HELLO_REPLY = 0x81, T_STATUS = 0x82, T_ACK = 0x83, T_NACK = 0x84, T_CONFIG = 0x85
 };
 enum { N_UNKNOWN_TYPE = 1, N_BAD_LENGTH = 2, N_OUT_OF_LIMITS = 3, N_ESTOP_ACTIVE = 4, N_NOT_ENABLED = 5, N_BAD_VALUE = 8 };
 #define CAPABILITIES 0x1F  // status stream, soft limits, watchdog, homing (to 0), retransmission
@@ -54,7 +54,7 @@ static bool have_expected = false;
 // The last command and its answer: a repeat (same SEQ and TYPE: the host did not get the answer) is
 // answered again without acting twice.
 static uint8_t cmd_seq = 0, cmd_type = 0, cmd_reply_type = 0, cmd_reply_len = 0;
-static uint8_t cmd_reply[7];
+static uint8_t cmd_reply[16];
 static bool have_cmd = false;
 static uint32_t last_setpoint_ms = 0;
 
@@ -67,7 +67,8 @@ static uint16_t crc_update(uint16_t crc, uint8_t b) {
 
 // ------------------------------------------------------------------------------- sending
 static bool is_command(uint8_t type) {
-  return type == T_HELLO || (type >= T_ENABLE && type <= T_CONFIGURE) || type == T_RESET_ESTOP;
+  return type == T_HELLO || (type >= T_ENABLE && type <= T_CONFIGURE) || type == T_RESET_ESTOP ||
+         type == T_CONFIG_REQUEST;
 }
 
 static bool recording = false;  // while handling a command: keep a copy of the answer
@@ -229,6 +230,18 @@ static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
       ack(seq, type);
       return;
     case T_RESET_ESTOP: estop = false; ack(seq, type); return;
+    case T_CONFIG_REQUEST: {  // what this device runs with, so the host can compare with its rig file
+      uint8_t r[16];
+      r[0] = seq;
+      put16(r + 1, cfg_steps_per_rev);
+      r[3] = cfg_microsteps;
+      put16(r + 4, (uint16_t)cfg_soft_limit);
+      put32(r + 6, (uint32_t)cfg_max_speed);
+      put32(r + 10, (uint32_t)cfg_max_accel);
+      put16(r + 14, cfg_watchdog_ms);
+      send_frame(T_CONFIG, r, 16);
+      return;
+    }
     default: nack(seq, type, N_UNKNOWN_TYPE); return;
   }
 }

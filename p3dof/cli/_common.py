@@ -5,42 +5,74 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..geometry import PlatformGeometry
+from ..rig import Rig, resolve_path
 from ..values import Pose
 
-__all__ = ["add_geometry_args", "deg_list", "emit", "geometry_from_args", "pose_json", "print_table"]
+__all__ = [
+    "add_geometry_args",
+    "add_rig_arg",
+    "deg_list",
+    "emit",
+    "geometry_from_args",
+    "pose_json",
+    "print_table",
+    "rig_from_args",
+]
+
+
+def add_rig_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--rig",
+        metavar="FILE",
+        help="rig file (default: $P3DOF_RIG, else ~/.config/p3dof/rig.toml, else the paper's rig); flags override it",
+    )
+
+
+def rig_from_args(args: argparse.Namespace) -> Rig:
+    """The rig for this command: ``--rig``, ``$P3DOF_RIG``, the per-user file, or the defaults;
+    geometry flags given on the command line override the file's values."""
+    path = resolve_path(getattr(args, "rig", None))
+    rig = Rig.load(path) if path is not None else Rig()
+    g = rig.geometry
+    changes: dict[str, float] = {}
+    for flag, name in (("R", "R"), ("r", "r"), ("l1", "l1"), ("l2", "l2")):
+        v = getattr(args, flag, None)
+        if v is not None:
+            changes[name] = v / 1e3
+    lim = getattr(args, "motor_limit", None)
+    if lim is not None:
+        changes["motor_limit"] = math.radians(lim)
+    if changes:
+        rig = replace(rig, geometry=g.with_(**changes))
+    return rig
 
 
 def add_geometry_args(p: argparse.ArgumentParser) -> None:
     g = PlatformGeometry()
-    grp = p.add_argument_group("geometry (mm / deg; default: Table I)")
+    add_rig_arg(p)
+    grp = p.add_argument_group("geometry (mm / deg; default: the rig file, else Table I); overrides the rig")
     length = ranged(1e-3, 1e5, "mm")
-    grp.add_argument("--R", type=length, default=g.R * 1e3, metavar="MM", help="base radius O-A_n [mm]")
-    grp.add_argument("--r", type=length, default=g.r * 1e3, metavar="MM", help="plate radius to C_n [mm]")
-    grp.add_argument("--l1", type=length, default=g.l1 * 1e3, metavar="MM", help="crank length [mm]")
-    grp.add_argument("--l2", type=length, default=g.l2 * 1e3, metavar="MM", help="rod length [mm]")
+    grp.add_argument("--R", type=length, metavar="MM", help=f"base radius O-A_n [mm] (Table I {g.R * 1e3:g})")
+    grp.add_argument("--r", type=length, metavar="MM", help=f"plate radius to C_n [mm] (Table I {g.r * 1e3:g})")
+    grp.add_argument("--l1", type=length, metavar="MM", help=f"crank length [mm] (Table I {g.l1 * 1e3:g})")
+    grp.add_argument("--l2", type=length, metavar="MM", help=f"rod length [mm] (Table I {g.l2 * 1e3:g})")
     grp.add_argument(
         "--motor-limit",
         type=ranged(0.1, 90.0, "deg"),
-        default=math.degrees(g.motor_limit),
         metavar="DEG",
-        help="motor limit [deg] (0.1 .. 90)",
+        help=f"motor limit [deg] (0.1 .. 90; Table I {math.degrees(g.motor_limit):g})",
     )
 
 
 def geometry_from_args(args: argparse.Namespace) -> PlatformGeometry:
-    return PlatformGeometry(
-        R=args.R / 1e3,
-        r=args.r / 1e3,
-        l1=args.l1 / 1e3,
-        l2=args.l2 / 1e3,
-        motor_limit=math.radians(args.motor_limit),
-    )
+    return rig_from_args(args).geometry
 
 
 def pose_json(pose: Pose) -> dict[str, float]:

@@ -9,15 +9,19 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..exceptions import InvalidInputError
+from ..kinematics import Platform
 from ..pipeline import RunSummary
 from ._common import (
     EXIT_DEVICE,
     EXIT_LIMITS,
     EXIT_NO_TELEMETRY,
     EXIT_OK,
+    add_rig_arg,
     port,
     positive,
     ranged,
+    rig_from_args,
     say,
 )
 
@@ -69,18 +73,31 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
     from ..viz import write_outputs
 
     out = check_output_dir(args.out) if args.out else None  # before anything runs
-    profile = load_profile(args.profile)
+    rig = rig_from_args(args)
+    profile = load_profile(args.profile if args.profile else rig.profile_for(source_url))
     source = open_source(source_url)
-    sink: Sink = create_sink("device", args.device, grace=args.device_grace) if args.device else SimulatedMotors()
+    device = rig.link.port if args.device == "rig" else args.device
+    if args.device == "rig" and not device:
+        raise InvalidInputError("--device", "rig", "the rig file has no [link] port; give --device URL")
+    sink: Sink
+    if device:
+        grace = args.device_grace if args.device_grace is not None else rig.link.grace
+        sink = create_sink("device", device, grace=grace, rig=rig)
+    else:  # without a rig file: the paper-like stepper model (slower than the command limits)
+        sink = SimulatedMotors(_stepper_settings(rig) if rig.path is not None else None)
     stream = CsvStream(Path(out, "motors.csv"), MOTORS_COLUMNS) if out else None
     try:
         pipe = Pipeline(
             source,
             sink,
-            solver=args.solver,
+            solver=args.solver or rig.solver,
             profile=profile,
+            platform=Platform(rig.geometry),
+            limits=rig.limits,
             rate=args.rate,
             watchdog_timeout=args.watchdog,
+            park=rig.park,
+            ramp_time=args.ramp,
             notice=say,
             stream=stream,
         )
@@ -113,6 +130,20 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
         )
         return EXIT_NO_TELEMETRY
     return EXIT_OK
+
+
+def _stepper_settings(rig: Any) -> Any:
+    """The stepper model of the rig's slowest motor (the simulated sink)."""
+    from ..motor import StepperSettings
+
+    m = rig.actuators[0]
+    return StepperSettings(
+        m.full_steps_per_rev,
+        m.microsteps,
+        min(a.max_speed for a in rig.actuators.motors),
+        min(a.max_accel for a in rig.actuators.motors),
+        m.gear_ratio,
+    )
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -169,16 +200,29 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
         )
     else:
         p.add_argument("--duration", type=positive, metavar="S", help="replay only the first S seconds")
-    p.add_argument("--device", metavar="URL", help="send to a device (serial path, socket://HOST:PORT, loop://)")
+    p.add_argument(
+        "--device",
+        metavar="URL",
+        nargs="?",
+        const="rig",
+        help="send to a device (serial path, socket://HOST:PORT, loop://); --device alone: the rig's [link] port",
+    )
     p.add_argument(
         "--device-grace",
         type=ranged(0.1, 3600.0, "s"),
+        metavar="S",
+        help="a device lost for longer than S seconds ends the run (exit 4; default: the rig's grace_s, 2)",
+    )
+    p.add_argument("--solver", metavar="NAME", help="IK backend (default: the rig's, else closed-form)")
+    p.add_argument("--profile", metavar="FILE", help="cueing profile TOML (default: the rig's, else bundled)")
+    p.add_argument(
+        "--ramp",
+        type=ranged(0.0, 60.0, "s"),
         default=2.0,
         metavar="S",
-        help="a device lost for longer than S seconds ends the run (exit 4; default 2)",
+        help="soft start: ease from the park pose to the live cue over S seconds on start and resume (default 2)",
     )
-    p.add_argument("--solver", default="closed-form", metavar="NAME", help="IK backend (default closed-form)")
-    p.add_argument("--profile", metavar="FILE", help="cueing profile TOML (default: bundled)")
+    add_rig_arg(p)
     p.add_argument(
         "--rate",
         type=ranged(1.0, 5000.0, "Hz"),

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ..actuators import Actuator, Actuators
 from ..exceptions import DeviceError, DeviceLostError, DeviceTimeout, ProtocolMismatchError
 from ..limits import MotorLimits
 from ..sinks import Sink
@@ -149,6 +150,7 @@ class Device:
         baudrate: int = 115200,
         config: P.Config | None = None,
         limits: MotorLimits | None = None,
+        actuators: Actuators | None = None,
         reset_wait: float | None = None,
         dtr: bool | None = None,
         timeout: float = 1.0,
@@ -161,16 +163,22 @@ class Device:
         self.url = url
         self.baudrate = baudrate
         self.limits = limits if limits is not None else MotorLimits()
-        self.cfg = config or P.Config()
-        step = self.step_angle_for(self.cfg)
-        lim_steps = math.floor(self.limits.position / step + 1e-9)
+        base = config or P.Config()
+        if actuators is None:  # the configuration's steps, no gear, no offset
+            actuators = Actuators.uniform(Actuator(full_steps_per_rev=base.steps_per_rev, microsteps=base.microsteps))
+        self.actuators = actuators
+        a0 = actuators[0]
+        speed, accel = base.max_speed, base.max_accel
+        if config is None:  # from the actuators: the slowest motor sets the device's planner
+            speed = min(m.steps_per_s(m.max_speed) for m in actuators.motors)
+            accel = min(m.steps_per_s(m.max_accel) for m in actuators.motors)
         self.cfg = P.Config(
-            self.cfg.steps_per_rev,
-            self.cfg.microsteps,
-            lim_steps,
-            self.cfg.max_speed,
-            self.cfg.max_accel,
-            self.cfg.watchdog_ms,
+            a0.full_steps_per_rev,
+            a0.microsteps,
+            actuators.soft_limit_steps(self.limits.position),
+            speed,
+            accel,
+            base.watchdog_ms,
         )
         self.reset_wait = (2.0 if _is_real_serial(url) else 0.0) if reset_wait is None else reset_wait
         self.dtr = dtr
@@ -200,6 +208,7 @@ class Device:
         self._down_since: float | None = None  # link down since (monotonic), None while connected
         self._last_cmd_seq: int | None = None
         self._malformed_logged = 0
+        self.device_config: P.Config | None = None
         self._stop = threading.Event()
         self._connected = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -211,7 +220,22 @@ class Device:
 
     @property
     def step_angle(self) -> float:
-        return self.step_angle_for(self.cfg)
+        """The coarsest crank step of the three motors [rad] (one microstep through its gear)."""
+        return max(m.crank_step for m in self.actuators.motors)
+
+    @classmethod
+    def from_rig(cls, rig: Any, url: str | None = None, **kw: Any) -> Device:
+        """A device configured from a :class:`p3dof.rig.Rig`: its link, limits and actuators."""
+        lk = rig.link
+        port = url or lk.port
+        if not port:
+            raise DeviceError("no device URL: give one or set [link] port in the rig file")
+        cfg = P.Config(watchdog_ms=round(lk.watchdog * 1000))
+        kw.setdefault("baudrate", lk.baud)
+        kw.setdefault("status_interval", lk.status_interval)
+        dev = cls(port, limits=rig.limits, actuators=rig.actuators, **kw)
+        dev.cfg = P.Config(*dev.cfg.as_tuple()[:5], cfg.watchdog_ms)
+        return dev
 
     # ---------------------------------------------------------------- connection
     def __enter__(self) -> Device:
@@ -271,15 +295,43 @@ class Device:
         if h.protocol != P.PROTOCOL_VERSION:
             raise ProtocolMismatchError(P.PROTOCOL_VERSION, h.protocol, h.firmware)
         self.command(P.MsgType.CONFIGURE, self.cfg.payload())
+        self._verify_config()
         if self.want_enabled and not self.estopped:
             self.command(P.MsgType.ENABLE)
         # the rate clamp starts from where the shafts really are, not from an assumed 0
         st = self.request_status()
         if st is not None:
-            self._last_sp = np.array(st.positions) * self.step_angle
+            self._last_sp = self.actuators.from_steps(st.positions)
             self._last_sp_t = time.monotonic()
         self._down_since = None
         self._connected.set()
+
+    def _verify_config(self) -> None:
+        """Read back what the device runs with; refuse to stream to a device configured otherwise.
+
+        Raises:
+            DeviceError: The device reports another configuration than the one sent.
+        """
+        try:
+            ans = self.command(P.MsgType.CONFIG_REQUEST)
+        except DeviceError as e:
+            if "UNKNOWN_TYPE" in str(e):  # firmware before CONFIG_REQUEST: nothing to compare
+                log.warning("%s: the device cannot report its configuration (old firmware)", self.url)
+                return
+            raise
+        _, got = P.decode_config(ans.payload)
+        if got != self.cfg:
+            diff = ", ".join(
+                f"{k} {a} (device) vs {b} (rig)"
+                for k, a, b in zip(
+                    ("steps_per_rev", "microsteps", "soft_limit_steps", "max_speed", "max_accel", "watchdog_ms"),
+                    got.as_tuple(),
+                    self.cfg.as_tuple(),
+                )
+                if a != b
+            )
+            raise DeviceError(f"{self.url}: the device runs another configuration: {diff}; not streaming")
+        self.device_config = got
 
     def _shutdown(self) -> None:
         self._stop.set()
@@ -430,6 +482,9 @@ class Device:
                 seq, _, _ = P.decode_nack(f.payload)
                 self.stats.nacks += 1
                 self._answer(seq, f)
+            elif f.type == T.CONFIG:
+                seq, _ = P.decode_config(f.payload)
+                self._answer(seq, f)
             else:
                 return self._malformed(f, "unknown type")
         except P.ProtocolError as e:
@@ -550,14 +605,14 @@ class Device:
             raise DeviceError("e-stop active: reset_estop() first")
         c = self.safe(angles)
         lim = self.cfg.soft_limit_steps
-        s1, s2, s3 = (max(-lim, min(lim, round(float(x) / self.step_angle))) for x in c)
+        s1, s2, s3 = (max(-lim, min(lim, s)) for s in self.actuators.to_steps(c))
         steps = (s1, s2, s3)
         with self._slot_cv:
             if self._slot is not None:
                 self.stats.superseded += 1
             self._slot = steps
             self._slot_cv.notify()
-        return np.array(steps) * self.step_angle
+        return self.actuators.from_steps(steps)
 
     def estop(self) -> None:
         """Stop at once: dropped pending setpoint, ESTOP ahead of anything queued."""
@@ -611,7 +666,7 @@ class Device:
     def positions(self) -> np.ndarray | None:
         """Latest reported shaft angles [rad]."""
         s = self.status
-        return None if s is None else np.array(s.positions) * self.step_angle
+        return None if s is None else self.actuators.from_steps(s.positions)
 
     def wait_connected(self, timeout: float) -> bool:
         return self._connected.wait(timeout)
@@ -628,9 +683,9 @@ class Device:
             time.sleep(poll)
             st = self.status
             if (
-                np.allclose(sent, goal, atol=self.step_angle / 2)
+                self.actuators.to_steps(sent) == self.actuators.to_steps(goal)
                 and st is not None
-                and np.allclose(np.array(st.positions) * self.step_angle, sent, atol=1e-9)
+                and tuple(st.positions) == self.actuators.to_steps(sent)
             ):
                 return True
         return False
@@ -662,21 +717,27 @@ class DeviceSink(Sink):
         url: The device's pyserial URL.
         grace: A link down for longer than this [s] raises :class:`DeviceLostError` from
             :meth:`write` (the pipeline ends the run: the platform's state is unknown).
+        rig: A :class:`p3dof.rig.Rig`: actuators, link settings and the device watchdog come from it.
         **kw: Further :class:`Device` arguments.
     """
 
     name = "device"
 
-    def __init__(self, url: str, grace: float = 2.0, **kw: Any) -> None:
+    def __init__(self, url: str, grace: float = 2.0, rig: Any = None, **kw: Any) -> None:
         super().__init__()
         self.url = url
         self.grace = float(grace)
+        self.rig = rig
         self.kw = kw
         self.device: Device | None = None
 
     def open(self, limits: MotorLimits) -> None:
         super().open(limits)
-        self.device = Device(self.url, limits=limits, **self.kw)
+        if self.rig is not None:  # actuators, link and device watchdog from the rig file
+            self.device = Device.from_rig(self.rig, self.url, **self.kw)
+            self.device.limits = limits
+        else:
+            self.device = Device(self.url, limits=limits, **self.kw)
         self.device.open()
         self.name = f"device {self.url}"
 

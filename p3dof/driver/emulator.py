@@ -276,6 +276,9 @@ class EmulatedDevice:
             if f.type == T.RESET_ESTOP:
                 self.estop = False
                 return self._ack(f)
+            if f.type == T.CONFIG_REQUEST:
+                self._tx_seq = (self._tx_seq + 1) & 0xFF
+                return P.encode_config(self._tx_seq, f.seq, self.config)
         except P.ProtocolError:
             return self._nack(f, P.NackReason.BAD_LENGTH)
         except Exception:  # whatever a frame triggers, the device answers and lives on

@@ -37,11 +37,13 @@ class MsgType(IntEnum):
     CONFIGURE = 0x08
     STATUS_REQUEST = 0x09
     RESET_ESTOP = 0x0A
+    CONFIG_REQUEST = 0x0B
     # device -> host
     HELLO_REPLY = 0x81
     STATUS = 0x82
     ACK = 0x83
     NACK = 0x84
+    CONFIG = 0x85
 
 
 class NackReason(IntEnum):
@@ -82,6 +84,7 @@ COMMANDS = frozenset(
         MsgType.ESTOP,
         MsgType.CONFIGURE,
         MsgType.RESET_ESTOP,
+        MsgType.CONFIG_REQUEST,
     }
 )
 """Host -> device messages that are answered (ACK/NACK or HELLO_REPLY) and retried on timeout."""
@@ -170,6 +173,7 @@ HELLO_REPLY = struct.Struct("<B3BHB")  # protocol, fw major/minor/patch, capabil
 CONFIGURE = struct.Struct("<HBhIIH")  # steps/rev, microsteps, soft limit [steps], speed, accel, watchdog [ms]
 STATUS = struct.Struct("<3h3hBHHHIIB")  # positions, targets, flags, crc, framing, rejected, accepted, lost, last seq
 ACK = struct.Struct("<BB")
+CONFIG = struct.Struct("<BHBhIIH")  # request SEQ, then the CONFIGURE fields the device is running with
 NACK = struct.Struct("<BBB")
 
 
@@ -186,6 +190,17 @@ def _pack(st: struct.Struct, what: str, *values: Any) -> bytes:
         return st.pack(*values)
     except (struct.error, TypeError, ValueError, OverflowError) as e:
         raise ProtocolError(f"{what}: cannot encode {values!r}: {e}") from None
+
+
+def decode_config(payload: bytes) -> tuple[int, Config]:
+    """CONFIG payload -> (SEQ of the CONFIG_REQUEST, the configuration the device runs with)."""
+    seq, *fields = _unpack(CONFIG, payload, "CONFIG")
+    return int(seq), Config(*fields)
+
+
+def encode_config(seq: int, request_seq: int, cfg: Config) -> bytes:
+    """A CONFIG frame (the device's answer to CONFIG_REQUEST)."""
+    return encode_frame(MsgType.CONFIG, seq, _pack(CONFIG, "CONFIG", request_seq, *cfg.as_tuple()))
 
 
 def decode_ack(payload: bytes) -> tuple[int, int]:
@@ -360,6 +375,7 @@ def frame_bytes(msg_type: MsgType) -> int:
         MsgType.STATUS: STATUS.size,
         MsgType.ACK: ACK.size,
         MsgType.NACK: NACK.size,
+        MsgType.CONFIG: CONFIG.size,
     }
     return OVERHEAD + sizes.get(msg_type, 0)
 

@@ -1,0 +1,449 @@
+"""The rig file: one TOML file per physical rig — geometry, actuators, link, park pose, cueing, solver.
+
+Human units in the file, named in the keys (mm, deg, s); SI units in the API. Every command that
+touches geometry, motors or the device takes ``--rig FILE``; without it p3dof looks at ``$P3DOF_RIG``
+and then at the per-user file :func:`default_path` (``$XDG_CONFIG_HOME/p3dof/rig.toml``, normally
+``~/.config/p3dof/rig.toml``); with none of them, the paper's rig (Table I, 34HS59-5004D at 1/8
+microstepping). Command-line flags override values from the file.
+
+:func:`template` is the documented file (``p3dof rig init``); :meth:`Rig.load` validates a file and
+reports **every** problem at once (:class:`RigError`), each naming its key and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .actuators import MICROSTEPS, Actuator, Actuators
+from .exceptions import GeometryError, InvalidInputError, P3dofError
+from .geometry import PlatformGeometry
+from .limits import MotorLimits
+from .values import Target
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Link", "Rig", "RigError", "default_path", "resolve_path", "template"]
+
+
+class RigError(P3dofError, ValueError):
+    """A rig file is invalid. ``problems`` lists every one (``"section.key: why"``)."""
+
+    def __init__(self, path: str, problems: list[str]) -> None:
+        self.path = path
+        self.problems = list(problems)
+        lines = "\n  ".join(self.problems)
+        super().__init__(f"{path}: {len(self.problems)} problem(s):\n  {lines}")
+
+
+@dataclass(frozen=True)
+class Link:
+    """How to reach the controller.
+
+    Attributes:
+        port: pyserial URL (``/dev/ttyACM0``, ``COM3``, ``socket://HOST:PORT``), or "" if unset.
+        baud: Serial speed [baud].
+        status_interval: STATUS request period [s].
+        watchdog: Device watchdog: no setpoint for this long eases home [s].
+        grace: A link down for longer than this ends a run [s].
+    """
+
+    port: str = ""
+    baud: int = 115200
+    status_interval: float = 0.05
+    watchdog: float = 0.5
+    grace: float = 2.0
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A physical rig (SI units).
+
+    Attributes:
+        name: Free text.
+        geometry: Platform geometry (incl. the motor limit).
+        actuators: The three motors' drive trains.
+        link: The controller's connection.
+        park: Pose the platform parks at (home: heave, roll, pitch 0).
+        cueing: The cueing profile: ``None`` (the bundled default), a path, or an inline table.
+        cueing_by_source: Per source URL scheme (``"forza"``), a profile path or table.
+        solver: Solver name; solver_options: its options.
+        path: The file it was read from (None for the defaults).
+    """
+
+    name: str = "Table I (paper)"
+    geometry: PlatformGeometry = field(default_factory=PlatformGeometry)
+    actuators: Actuators = field(default_factory=Actuators)
+    link: Link = field(default_factory=Link)
+    park: Target = field(default_factory=Target)
+    cueing: str | dict[str, Any] | None = None
+    cueing_by_source: dict[str, str | dict[str, Any]] = field(default_factory=dict)
+    solver: str = "closed-form"
+    solver_options: dict[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+    # ------------------------------------------------------------------ derived figures
+    @property
+    def limits(self) -> MotorLimits:
+        """Position from the geometry; rate and acceleration: the slowest motor's."""
+        return MotorLimits(
+            self.geometry.motor_limit,
+            min(m.max_speed for m in self.actuators.motors),
+            min(m.max_accel for m in self.actuators.motors),
+        )
+
+    def profile_for(self, source_url: str) -> str | dict[str, Any] | None:
+        """The cueing profile for a source URL: the per-scheme one, else the rig's."""
+        scheme = source_url.split("://", 1)[0] if "://" in source_url else source_url
+        return self.cueing_by_source.get(scheme, self.cueing)
+
+    # ------------------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, path: str | Path) -> Rig:
+        """Read and validate a rig file.
+
+        Raises:
+            RigError: The file is unreadable, not TOML, or has invalid values (all listed at once).
+        """
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except OSError as e:
+            raise RigError(str(p), [f"cannot read the rig file: {e.strerror or e}"]) from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+            raise RigError(str(p), [f"not a valid TOML file: {e}"]) from None
+        return cls.from_dict(data, p)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], path: Path | None = None) -> Rig:
+        """Build from the parsed TOML (see :func:`template`); :class:`RigError` lists every problem."""
+        probs: list[str] = []
+        r = _Reader(data, probs)
+        r.sections({"rig", "geometry", "actuators", "link", "park", "cueing", "solver"})
+        name = r.string("rig", "name", "Table I (paper)")
+        d = PlatformGeometry()
+        g: dict[str, Any] = {
+            "R": r.number("geometry", "R_mm", d.R * 1e3, 1.0, 1e5) / 1e3,
+            "r": r.number("geometry", "r_mm", d.r * 1e3, 1.0, 1e5) / 1e3,
+            "l1": r.number("geometry", "l1_mm", d.l1 * 1e3, 1.0, 1e5) / 1e3,
+            "l2": r.number("geometry", "l2_mm", d.l2 * 1e3, 1.0, 1e5) / 1e3,
+            "motor_limit": math.radians(r.number("geometry", "motor_limit_deg", 45.0, 1.0, 90.0)),
+        }
+        r.known("geometry", {"R_mm", "r_mm", "l1_mm", "l2_mm", "motor_limit_deg"})
+        geometry = d
+        try:
+            geometry = PlatformGeometry(**g)
+        except GeometryError as e:
+            key = {"R": "R_mm", "r": "r_mm", "l1": "l1_mm", "l2": "l2_mm", "motor_limit": "motor_limit_deg"}
+            probs.append(f"geometry.{key.get(e.parameter, e.parameter)}: {e.reason}")
+        actuators = _actuators(r, probs)
+        link = Link(
+            port=r.string("link", "port", ""),
+            baud=int(r.number("link", "baud", 115200, 300, 4_000_000, integer=True)),
+            status_interval=r.number("link", "status_interval_s", 0.05, 0.005, 5.0),
+            watchdog=r.number("link", "watchdog_ms", 500, 0, 65535, integer=True) / 1000.0,
+            grace=r.number("link", "grace_s", 2.0, 0.1, 3600.0),
+        )
+        r.known("link", {"port", "baud", "status_interval_s", "watchdog_ms", "grace_s"})
+        lim_deg = math.degrees(g["motor_limit"])
+        park = Target(
+            r.number("park", "heave_mm", 0.0, -500.0, 500.0) / 1e3,
+            math.radians(r.number("park", "roll_deg", 0.0, -lim_deg, lim_deg)),
+            math.radians(r.number("park", "pitch_deg", 0.0, -lim_deg, lim_deg)),
+        )
+        r.known("park", {"heave_mm", "roll_deg", "pitch_deg"})
+        cue = data.get("cueing", {})
+        profile: str | dict[str, Any] | None = None
+        by_source: dict[str, str | dict[str, Any]] = {}
+        if isinstance(cue, dict):
+            prof = cue.get("profile", "default")
+            if isinstance(prof, str):
+                profile = None if prof == "default" else _relative(prof, path)
+            elif isinstance(prof, dict):
+                profile = prof
+            else:
+                probs.append('cueing.profile: must be "default", a file path, or a [cueing.profile] table')
+            src = cue.get("sources", {})
+            if not isinstance(src, dict):
+                probs.append("cueing.sources: must be a table of scheme = profile")
+            else:
+                for scheme, v in src.items():
+                    if isinstance(v, str):
+                        by_source[scheme] = _relative(v, path)
+                    elif isinstance(v, dict):
+                        by_source[scheme] = v
+                    else:
+                        probs.append(f"cueing.sources.{scheme}: must be a file path or a table")
+            r.known("cueing", {"profile", "sources"})
+        solver = r.string("solver", "name", "closed-form")
+        opts = data.get("solver", {}).get("options", {}) if isinstance(data.get("solver"), dict) else {}
+        if not isinstance(opts, dict):
+            probs.append("solver.options: must be a table")
+            opts = {}
+        r.known("solver", {"name", "options"})
+        if probs:
+            raise RigError(str(path or "rig"), list(dict.fromkeys(probs)))  # each problem once
+        return cls(
+            name=name,
+            geometry=geometry,
+            actuators=actuators,
+            link=link,
+            park=park,
+            cueing=profile,
+            cueing_by_source=by_source,
+            solver=solver,
+            solver_options=dict(opts),
+            path=path,
+        )
+
+    def describe(self) -> list[str]:
+        """The effective settings, one line each, in human units (``p3dof rig show``)."""
+        g = self.geometry
+        out = [
+            f"rig: {self.name}" + (f"  ({self.path})" if self.path else "  (built-in defaults)"),
+            f"geometry: R {g.R * 1e3:.2f} mm, r {g.r * 1e3:.2f} mm, l1 {g.l1 * 1e3:.2f} mm, l2 {g.l2 * 1e3:.2f} mm, "
+            f"motor limit +/-{math.degrees(g.motor_limit):.2f} deg (home height {g.home_height * 1e3:.2f} mm)",
+        ]
+        for n, m in enumerate(self.actuators.motors, start=1):
+            out.append(
+                f"motor {n}: {m.full_steps_per_rev} steps/rev x {m.microsteps} microsteps, gear {m.gear_ratio:g}:1, "
+                f"direction {m.direction:+d}, zero offset {math.degrees(m.zero_offset):+.3f} deg, "
+                f"max {math.degrees(m.max_speed):.1f} deg/s, {math.degrees(m.max_accel):.0f} deg/s^2 "
+                f"({math.degrees(m.crank_step):.4f} deg per microstep)"
+            )
+        lk = self.link
+        out.append(
+            f"link: {lk.port or '(no port set)'} at {lk.baud} baud, status every {lk.status_interval * 1e3:.0f} ms, "
+            f"device watchdog {lk.watchdog * 1e3:.0f} ms, grace {lk.grace:g} s"
+        )
+        p = self.park
+        out.append(
+            f"park: heave {p.heave * 1e3:+.1f} mm, roll {math.degrees(p.roll):+.2f} deg, pitch {math.degrees(p.pitch):+.2f} deg"
+        )
+        out.append(
+            f"cueing: {_name(self.cueing)}" + "".join(f"; {k}://: {_name(v)}" for k, v in self.cueing_by_source.items())
+        )
+        out.append(f"solver: {self.solver}" + (f" {self.solver_options}" if self.solver_options else ""))
+        return out
+
+
+def _name(p: str | dict[str, Any] | None) -> str:
+    return "bundled default" if p is None else ("inline table" if isinstance(p, dict) else str(p))
+
+
+def _relative(p: str, base: Path | None) -> str:
+    q = Path(p).expanduser()
+    if not q.is_absolute() and base is not None:
+        q = base.parent / q
+    return str(q)
+
+
+class _Reader:
+    """Typed access to the parsed TOML that collects problems instead of stopping at the first."""
+
+    def __init__(self, data: dict[str, Any], probs: list[str]) -> None:
+        self.data = data
+        self.probs = probs
+
+    def sections(self, valid: set[str]) -> None:
+        for k, v in self.data.items():
+            if k not in valid:
+                self.probs.append(f"[{k}]: unknown section; sections: {', '.join(sorted(valid))}")
+            elif not isinstance(v, dict):
+                self.probs.append(f"{k}: must be a [{k}] table")
+
+    def table(self, sec: str) -> dict[str, Any]:
+        t = self.data.get(sec, {})
+        return t if isinstance(t, dict) else {}
+
+    def known(self, sec: str, keys: set[str], where: str | None = None, table: dict[str, Any] | None = None) -> None:
+        for k in table if table is not None else self.table(sec):
+            if k not in keys:
+                self.probs.append(f"{where or sec}.{k}: unknown key; keys: {', '.join(sorted(keys))}")
+
+    def string(self, sec: str, key: str, default: str) -> str:
+        v = self.table(sec).get(key, default)
+        if not isinstance(v, str):
+            self.probs.append(f"{sec}.{key}: must be a string, got {v!r}")
+            return default
+        return v
+
+    def number(
+        self,
+        sec: str,
+        key: str,
+        default: float,
+        lo: float,
+        hi: float,
+        integer: bool = False,
+        table: dict[str, Any] | None = None,
+        where: str | None = None,
+    ) -> float:
+        t = table if table is not None else self.table(sec)
+        v = t.get(key, default)
+        name = f"{where or sec}.{key}"
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.probs.append(f"{name}: must be a {'whole ' if integer else ''}number in [{lo:g}, {hi:g}], got {v!r}")
+            return default
+        if integer and v != int(v):
+            self.probs.append(f"{name}: must be a whole number, got {v!r}")
+            return default
+        if not lo <= v <= hi:
+            self.probs.append(f"{name}: {v:g} is outside [{lo:g}, {hi:g}]")
+            return default
+        return float(v)
+
+
+_ACTUATOR_KEYS = {
+    "full_steps_per_rev",
+    "microsteps",
+    "gear_ratio",
+    "direction",
+    "zero_offset_deg",
+    "max_speed_deg_s",
+    "max_accel_deg_s2",
+}
+
+
+def _actuators(r: _Reader, probs: list[str]) -> Actuators:
+    base = r.table("actuators")
+    motors = []
+    for n in (1, 2, 3):
+        over = base.get(f"motor{n}", {})
+        if not isinstance(over, dict):
+            probs.append(f"actuators.motor{n}: must be a table")
+            over = {}
+        r.known("actuators", _ACTUATOR_KEYS, f"actuators.motor{n}", over)
+        merged = {k: v for k, v in base.items() if not k.startswith("motor")}
+        merged.update(over)
+        where = f"actuators.motor{n}" if over else "actuators"
+
+        def num(
+            key: str,
+            default: float,
+            lo: float,
+            hi: float,
+            integer: bool = False,
+            n: int = n,
+            over: dict[str, Any] = over,
+            merged: dict[str, Any] = merged,
+        ) -> float:
+            w = f"actuators.motor{n}" if key in over else "actuators"
+            return r.number("actuators", key, default, lo, hi, integer, table=merged, where=w)
+
+        ms = num("microsteps", 8, 1, 128, integer=True)
+        if ms not in MICROSTEPS:
+            probs.append(f"{where}.microsteps: {ms:g} is not a power of two in 1..128")
+            ms = 8
+        direction = num("direction", 1, -1, 1, integer=True)
+        if direction not in (1, -1):
+            probs.append(f"{where}.direction: must be 1 or -1, got {direction:g}")
+            direction = 1
+        motors.append(
+            Actuator(
+                full_steps_per_rev=int(num("full_steps_per_rev", 200, 1, 10000, integer=True)),
+                microsteps=int(ms),
+                gear_ratio=num("gear_ratio", 1.0, 0.01, 1000.0),
+                direction=int(direction),
+                zero_offset=math.radians(num("zero_offset_deg", 0.0, -180.0, 180.0)),
+                max_speed=math.radians(num("max_speed_deg_s", 180.0, 0.1, 5000.0)),
+                max_accel=math.radians(num("max_accel_deg_s2", 1800.0, 0.1, 1e6)),
+            )
+        )
+    r.known("actuators", _ACTUATOR_KEYS | {"motor1", "motor2", "motor3"})
+    try:
+        return Actuators((motors[0], motors[1], motors[2]))
+    except InvalidInputError as e:
+        probs.append(f"actuators.{e.field}: {str(e).split(': ', 1)[-1]} (the controller drives all three alike)")
+        return Actuators()
+
+
+def default_path() -> Path:
+    """The per-user rig file: ``$XDG_CONFIG_HOME/p3dof/rig.toml`` (``~/.config/p3dof/rig.toml``)."""
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base) / "p3dof" / "rig.toml"
+
+
+def resolve_path(explicit: str | Path | None = None) -> Path | None:
+    """Which rig file applies: ``explicit`` (``--rig``), else ``$P3DOF_RIG``, else the per-user file
+    if it exists, else None (the built-in defaults).
+
+    Raises:
+        RigError: ``--rig`` or ``$P3DOF_RIG`` names a file that does not exist.
+    """
+    for given, what in ((explicit, "--rig"), (os.environ.get("P3DOF_RIG"), "$P3DOF_RIG")):
+        if given:
+            p = Path(given).expanduser()
+            if not p.is_file():
+                raise RigError(str(p), [f"no such rig file (from {what}); `p3dof rig init --out {p}` writes one"])
+            return p
+    d = default_path()
+    return d if d.is_file() else None
+
+
+def template() -> str:
+    """The documented rig file with the defaults (``p3dof rig init``)."""
+    return _TEMPLATE
+
+
+_TEMPLATE = """\
+# p3dof rig file: one per physical rig. Check it with `p3dof rig check FILE`.
+# Units are in the key names (mm, deg, s, ms). Every command that touches geometry, motors or the
+# device takes --rig FILE (or $P3DOF_RIG, or ~/.config/p3dof/rig.toml); flags override this file.
+
+[rig]
+name = "my seat"
+
+[geometry]
+# Three motors at azimuth 0, 120, 240 deg around O (motor 1 in front of the driver), each turning a
+# crank l1; a rod l2 joins it by a knee to a ball joint C_n on the plate (radius r).
+R_mm = 281.33            # O to each motor axis A_n (base radius), 1 .. 1e5
+r_mm = 230.0             # plate centre to each ball joint C_n (plate radius)
+l1_mm = 90.0             # crank A_n B_n
+l2_mm = 241.63           # rod B_n C_n (must span |R - l1 - r| at home)
+motor_limit_deg = 45.0   # |crank angle| limit, the paper's eq. (14), 1 .. 90
+
+[actuators]
+# Defaults for the three motors; [actuators.motorN] tables override them per motor.
+full_steps_per_rev = 200 # 200 for a 1.8 deg motor (the same for all three)
+microsteps = 8           # driver microstepping: 1, 2, 4, ..., 128 (the same for all three)
+gear_ratio = 1.0         # motor turns per crank turn (2.0 for a 2:1 reduction)
+direction = 1            # 1, or -1 if positive steps lower the crank
+zero_offset_deg = 0.0    # crank angle at the motor's step 0 (`p3dof device set-zero` measures it)
+max_speed_deg_s = 180.0  # largest crank speed
+max_accel_deg_s2 = 1800.0
+
+# [actuators.motor2]
+# direction = -1
+
+[link]
+port = ""                # /dev/ttyACM0, COM3, socket://127.0.0.1:5555 (the emulator)
+baud = 115200
+status_interval_s = 0.05 # STATUS request period
+watchdog_ms = 500        # device watchdog: no setpoint for this long -> ease home
+grace_s = 2.0            # a link down for longer than this ends a run (exit 4)
+
+[park]
+heave_mm = 0.0           # the pose the platform parks at
+roll_deg = 0.0
+pitch_deg = 0.0
+
+[cueing]
+profile = "default"      # "default", a profile file (relative to this file), or a [cueing.profile] table
+
+[cueing.sources]
+# per source URL scheme, e.g. a calmer profile for Forza:
+# forza = "calm.toml"
+
+[solver]
+name = "closed-form"     # closed-form, mink, newton, pinocchio-qp
+
+[solver.options]
+"""
