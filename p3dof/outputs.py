@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import gzip
 import io
+import numbers
 import os
 import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
+
+import numpy as np
 
 from .exceptions import OutputError
 
@@ -65,11 +68,12 @@ def check_output_file(path: str | Path) -> Path:
 
 
 def fmt(v: Any) -> str:
-    """A CSV field: floats round-trip exactly (``repr``), booleans as 0/1."""
-    if isinstance(v, bool):
+    """A CSV field: floats (numpy's too) round-trip exactly (``repr`` of the float), booleans and
+    integers as digits."""
+    if isinstance(v, (bool, np.bool_, numbers.Integral)):
         return str(int(v))
-    if isinstance(v, float):
-        return repr(v)
+    if isinstance(v, numbers.Real):
+        return repr(float(v))
     return str(v)
 
 

@@ -130,10 +130,10 @@ class Rig:
         name = r.string("rig", "name", "Table I (paper)")
         d = PlatformGeometry()
         g: dict[str, Any] = {
-            "R": r.number("geometry", "R_mm", d.R * 1e3, 1.0, 1e5) / 1e3,
-            "r": r.number("geometry", "r_mm", d.r * 1e3, 1.0, 1e5) / 1e3,
-            "l1": r.number("geometry", "l1_mm", d.l1 * 1e3, 1.0, 1e5) / 1e3,
-            "l2": r.number("geometry", "l2_mm", d.l2 * 1e3, 1.0, 1e5) / 1e3,
+            "R": _m(r.number("geometry", "R_mm", _mm(d.R), 1.0, 1e5)),
+            "r": _m(r.number("geometry", "r_mm", _mm(d.r), 1.0, 1e5)),
+            "l1": _m(r.number("geometry", "l1_mm", _mm(d.l1), 1.0, 1e5)),
+            "l2": _m(r.number("geometry", "l2_mm", _mm(d.l2), 1.0, 1e5)),
             "motor_limit": math.radians(r.number("geometry", "motor_limit_deg", 45.0, 1.0, 90.0)),
         }
         r.known("geometry", {"R_mm", "r_mm", "l1_mm", "l2_mm", "motor_limit_deg"})
@@ -154,11 +154,19 @@ class Rig:
         r.known("link", {"port", "baud", "status_interval_s", "watchdog_ms", "grace_s"})
         lim_deg = math.degrees(g["motor_limit"])
         park = Target(
-            r.number("park", "heave_mm", 0.0, -500.0, 500.0) / 1e3,
+            _m(r.number("park", "heave_mm", 0.0, -500.0, 500.0)),
             math.radians(r.number("park", "roll_deg", 0.0, -lim_deg, lim_deg)),
             math.radians(r.number("park", "pitch_deg", 0.0, -lim_deg, lim_deg)),
         )
         r.known("park", {"heave_mm", "roll_deg", "pitch_deg"})
+        if not any(p.startswith("geometry.") for p in probs):
+            from .exceptions import UnreachableError
+            from .kinematics import Platform
+
+            try:
+                Platform(geometry).inverse(park)
+            except UnreachableError as e:
+                probs.append(f"park: the park pose is out of reach ({e})")
         cue = data.get("cueing", {})
         profile: str | dict[str, Any] | None = None
         by_source: dict[str, str | dict[str, Any]] = {}
@@ -232,6 +240,16 @@ class Rig:
         )
         out.append(f"solver: {self.solver}" + (f" {self.solver_options}" if self.solver_options else ""))
         return out
+
+
+def _m(mm: float) -> float:
+    """mm -> m, correctly rounded from the decimal value (281.33 mm -> 0.28133 m exactly as written)."""
+    return float(f"{float(mm)!r}e-3")
+
+
+def _mm(m: float) -> float:
+    """m -> mm, correctly rounded from the decimal value."""
+    return float(f"{float(m)!r}e3")
 
 
 def _name(p: str | dict[str, Any] | None) -> str:
@@ -447,3 +465,41 @@ name = "closed-form"     # closed-form, mink, newton, pinocchio-qp
 
 [solver.options]
 """
+
+
+def save_offsets(path: str | Path, offsets_deg: dict[int, float]) -> None:
+    """Write motor zero offsets [deg] into a rig file (``[actuators.motorN] zero_offset_deg``),
+    keeping its comments and layout (tomlkit), and check the result still loads.
+
+    Args:
+        path: The rig file.
+        offsets_deg: Motor number (1..3) -> offset [deg].
+
+    Raises:
+        RigError: The file cannot be read or written, or would not be valid afterwards.
+    """
+    import tomlkit
+
+    p = Path(path)
+    try:
+        doc = tomlkit.parse(p.read_text())
+    except OSError as e:
+        raise RigError(str(p), [f"cannot read the rig file: {e.strerror or e}"]) from None
+    except Exception as e:  # tomlkit's parse errors
+        raise RigError(str(p), [f"not a valid TOML file: {e}"]) from None
+    if "actuators" not in doc:
+        doc["actuators"] = tomlkit.table()
+    act = doc["actuators"]
+    for n, deg in sorted(offsets_deg.items()):
+        if n not in (1, 2, 3) or not math.isfinite(deg) or not -180.0 <= deg <= 180.0:
+            raise RigError(str(p), [f"actuators.motor{n}.zero_offset_deg: {deg!r} is not an offset in [-180, 180] deg"])
+        key = f"motor{n}"
+        if key not in act:
+            act[key] = tomlkit.table()
+        act[key]["zero_offset_deg"] = round(float(deg), 6)
+    text = tomlkit.dumps(doc)
+    Rig.from_dict(tomllib.loads(text), p)  # still valid
+    try:
+        p.write_text(text)
+    except OSError as e:
+        raise RigError(str(p), [f"cannot write the rig file: {e.strerror or e}"]) from None

@@ -115,9 +115,10 @@ class ReferenceCheck:
 
 
 def reference_scene(
-    vis: Any = None, platform: Platform | None = None, spacing: float = 0.85
+    vis: Any = None, platform: Platform | None = None, spacing: float = 0.85, refs: list[Any] | None = None
 ) -> tuple[Any, list[ReferenceCheck]]:
-    """Draw all reference poses in a grid; return (visualizer, one :class:`ReferenceCheck` each)."""
+    """Draw reference poses in a grid (default: the shipped Table I ones; for another geometry pass
+    ``reference.generate(geometry)``); return (visualizer, one :class:`ReferenceCheck` each)."""
     meshcat, g, tf = _meshcat()
     from . import reference
 
@@ -125,7 +126,7 @@ def reference_scene(
     if vis is None:
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat announces its URL on stdout
             vis = meshcat.Visualizer()
-    refs = reference.load()
+    refs = reference.load() if refs is None else refs
     cols = 4
     rows: list[ReferenceCheck] = []
     for i, ref in enumerate(refs):

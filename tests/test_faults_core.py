@@ -275,3 +275,10 @@ def test_allow_empty_accepts_a_run_without_telemetry(capsys):
     assert main(["run", "--source", "forza://127.0.0.1:0", "--duration", "0.3"]) == 5
     assert "no telemetry received" in capsys.readouterr().err
     assert main(["run", "--source", "forza://127.0.0.1:0", "--duration", "0.3", "--allow-empty"]) == 0
+
+
+def test_csv_fields_are_plain_numbers_for_numpy_values():
+    from p3dof.outputs import fmt
+
+    assert fmt(np.float64(-0.1)) == "-0.1" and fmt(np.int64(3)) == "3" and fmt(np.bool_(True)) == "1"
+    assert float(fmt(np.float32(0.1))) == float(np.float32(0.1)) and fmt(True) == "1" and fmt("x") == "x"

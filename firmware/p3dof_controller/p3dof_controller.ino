@@ -23,12 +23,12 @@
 
 enum {
   T_HELLO = 0x01, T_SETPOINT = 0x02, T_ENABLE = 0x03, T_DISABLE = 0x04, T_HOME = 0x05, T_PARK = 0x06,
-  T_ESTOP = 0x07, T_CONFIGURE = 0x08, T_STATUS_REQUEST = 0x09, T_RESET_ESTOP = 0x0A, T_CONFIG_REQUEST = 0x0B,
+  T_ESTOP = 0x07, T_CONFIGURE = 0x08, T_STATUS_REQUEST = 0x09, T_RESET_ESTOP = 0x0A, T_CONFIG_REQUEST = 0x0B, T_MANUAL = 0x0C,
   T_HELLO_REPLY = 0x81, T_STATUS = 0x82, T_ACK = 0x83, T_NACK = 0x84, T_CONFIG = 0x85
 };
 enum { N_UNKNOWN_TYPE = 1, N_BAD_LENGTH = 2, N_OUT_OF_LIMITS = 3, N_ESTOP_ACTIVE = 4, N_NOT_ENABLED = 5, N_BAD_VALUE = 8 };
 #define CAPABILITIES 0x1F  // status stream, soft limits, watchdog, homing (to 0), retransmission
-enum { F_ENABLED = 0x01, F_HOMED = 0x02, F_ESTOP = 0x04, F_WATCHDOG = 0x08, F_LIMIT_HIT = 0x10, F_CONFIGURED = 0x20 };
+enum { F_ENABLED = 0x01, F_HOMED = 0x02, F_ESTOP = 0x04, F_WATCHDOG = 0x08, F_LIMIT_HIT = 0x10, F_CONFIGURED = 0x20, F_MANUAL = 0x40 };
 
 static const uint8_t STEP_PIN[3] = {4, 6, 8};
 static const uint8_t DIR_PIN[3] = {5, 7, 9};
@@ -46,7 +46,7 @@ static int32_t dv_per_tick = 4;        // max_accel / TICK_HZ
 static int16_t pos[3], tgt[3];
 static int32_t vel[3];                 // microsteps/s
 static int32_t acc[3];                 // step phase accumulator, one step per TICK_HZ
-static bool enabled = false, estop = false, watchdog = false, limit_hit = false, configured = false;
+static bool enabled = false, estop = false, watchdog = false, limit_hit = false, configured = false, manual = false;
 static uint16_t crc_errors = 0, framing_errors = 0, rejected = 0;
 static uint32_t accepted = 0, lost = 0;
 static uint8_t last_seq = 0, expected_seq = 0, tx_seq = 0;
@@ -68,7 +68,7 @@ static uint16_t crc_update(uint16_t crc, uint8_t b) {
 // ------------------------------------------------------------------------------- sending
 static bool is_command(uint8_t type) {
   return type == T_HELLO || (type >= T_ENABLE && type <= T_CONFIGURE) || type == T_RESET_ESTOP ||
-         type == T_CONFIG_REQUEST;
+         type == T_CONFIG_REQUEST || type == T_MANUAL;
 }
 
 static bool recording = false;  // while handling a command: keep a copy of the answer
@@ -107,7 +107,7 @@ static void nack(uint8_t seq, uint8_t type, uint8_t reason) {
 static uint8_t flags() {
   bool homed = !pos[0] && !pos[1] && !pos[2] && !tgt[0] && !tgt[1] && !tgt[2];
   return (enabled ? F_ENABLED : 0) | (homed ? F_HOMED : 0) | (estop ? F_ESTOP : 0) | (watchdog ? F_WATCHDOG : 0) |
-         (limit_hit ? F_LIMIT_HIT : 0) | (configured ? F_CONFIGURED : 0);
+         (limit_hit ? F_LIMIT_HIT : 0) | (configured ? F_CONFIGURED : 0) | (manual ? F_MANUAL : 0);
 }
 
 static void send_status() {
@@ -230,6 +230,12 @@ static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
       ack(seq, type);
       return;
     case T_RESET_ESTOP: estop = false; ack(seq, type); return;
+    case T_MANUAL:  // the watchdog is suspended while a person jogs; limits and e-stop stay
+      if (len != 1) { nack(seq, type, N_BAD_LENGTH); return; }
+      manual = p[0] != 0;
+      last_setpoint_ms = millis();
+      ack(seq, type);
+      return;
     case T_CONFIG_REQUEST: {  // what this device runs with, so the host can compare with its rig file
       uint8_t r[16];
       r[0] = seq;
@@ -273,7 +279,7 @@ static void parse(uint8_t b) {
 
 // ------------------------------------------------------------------------------- motion
 static void motion_tick() {
-  if (enabled && !watchdog && cfg_watchdog_ms && (uint32_t)(millis() - last_setpoint_ms) > cfg_watchdog_ms) {
+  if (enabled && !manual && !watchdog && cfg_watchdog_ms && (uint32_t)(millis() - last_setpoint_ms) > cfg_watchdog_ms) {
     watchdog = true;  // host silent: ease home at the configured speed and acceleration
     tgt[0] = tgt[1] = tgt[2] = 0;
   }

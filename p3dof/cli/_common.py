@@ -45,7 +45,7 @@ def rig_from_args(args: argparse.Namespace) -> Rig:
     for flag, name in (("R", "R"), ("r", "r"), ("l1", "l1"), ("l2", "l2")):
         v = getattr(args, flag, None)
         if v is not None:
-            changes[name] = v / 1e3
+            changes[name] = float(f"{v!r}e-3")  # mm -> m as written (281.33 -> 0.28133)
     lim = getattr(args, "motor_limit", None)
     if lim is not None:
         changes["motor_limit"] = math.radians(lim)

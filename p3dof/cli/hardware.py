@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import signal
+import sys
 import time
 from typing import Any
 
 import numpy as np
 
-from ._common import count, finite, port, positive, probability, ranged, say
+from ..driver import protocol as P
+from ..exceptions import InvalidInputError, P3dofError
+from ._common import add_rig_arg, count, finite, port, positive, probability, ranged, rig_from_args, say
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -32,7 +36,11 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         disconnect_after=args.disconnect_after,
         seed=args.seed,
     )
-    emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, log=args.log)
+    from ..driver import Device
+
+    rig = rig_from_args(args)
+    cfg = Device.from_rig(rig, "rig").cfg if rig.path is not None else None  # the rig's steps and speeds
+    emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, log=args.log, config=cfg)
     emu.start()
     t0 = time.monotonic()
     print(f"p3dof device emulator (protocol v{emu.device.protocol_version}); connect with:", flush=True)
@@ -69,32 +77,120 @@ def _print_status(url: str, rep: Any, as_json: bool) -> None:
     )
 
 
-def cmd_device(args: argparse.Namespace) -> int:
-    from ..driver import Device
-    from ..exceptions import InvalidInputError
-    from ..limits import MotorLimits
+UNO_IDS = {(0x2341, 0x0043): "Arduino Uno R3", (0x2341, 0x0001): "Arduino Uno", (0x2A03, 0x0043): "Arduino Uno R3"}
+"""USB vendor:product ids of the boards p3dof recognises by name (CH340 clones show their chip)."""
 
-    if args.action == "jog":
-        if args.motor not in (1, 2, 3):
-            raise InvalidInputError("--motor", args.motor, "jog needs --motor 1, 2 or 3 (which motor to move)")
-        lim = math.degrees(MotorLimits().position)
-        if abs(args.deg) > lim:
-            raise InvalidInputError("--deg", args.deg, f"beyond the motor limit +/-{lim:g} deg; nothing was moved")
-    dev = Device(args.url, baudrate=args.baud, enable=args.action in ("jog", "home"))
+
+def cmd_device_list(args: argparse.Namespace) -> int:
+    from serial.tools import list_ports
+
+    ports = sorted(list_ports.comports(), key=lambda p: p.device)
+    if args.json:
+        print(
+            json.dumps(
+                [
+                    {
+                        "device": p.device,
+                        "description": p.description,
+                        "vid": p.vid,
+                        "pid": p.pid,
+                        "board": UNO_IDS.get((p.vid, p.pid)) if p.vid is not None else None,
+                    }
+                    for p in ports
+                ],
+                indent=2,
+            )
+        )
+        return 0
+    if not ports:
+        print("no serial ports found (is the board plugged in? on Linux you may need the dialout group)")
+        return 0
+    for p in ports:
+        ident = f"{p.vid:04x}:{p.pid:04x}" if p.vid is not None and p.pid is not None else "-"
+        board = UNO_IDS.get((p.vid, p.pid), "") if p.vid is not None else ""
+        print(f"{p.device:<20} {ident:<10} {board or p.description}")
+    return 0
+
+
+def _open_device(args: argparse.Namespace, enable: bool) -> Any:
+    from ..driver import Device
+
+    rig = rig_from_args(args)
+    url = args.url or rig.link.port
+    if not url:
+        raise InvalidInputError("URL", None, "give the device URL or set [link] port in the rig file (--rig)")
+    dev = Device.from_rig(rig, url, enable=enable, **({"baudrate": args.baud} if args.baud else {}))
     dev.open()
+    return rig, dev
+
+
+def cmd_device(args: argparse.Namespace) -> int:
+    if args.action == "list":
+        return cmd_device_list(args)
+    if args.action == "jog" and args.motor not in (1, 2, 3):
+        raise InvalidInputError("--motor", args.motor, "jog needs --motor 1, 2 or 3 (which motor to move)")
+    rig = rig_from_args(args)
+    lim = math.degrees(rig.geometry.motor_limit)
+    if args.action == "jog" and abs(args.deg) > lim and not args.clamp:
+        raise InvalidInputError(
+            "--deg", args.deg, f"beyond the motor limit +/-{lim:g} deg; nothing was moved (--clamp clamps it)"
+        )
+    if args.action == "set-zero" and rig.path is None:
+        raise InvalidInputError("--rig", None, "set-zero writes the offsets into a rig file: give --rig FILE")
+    rig, dev = _open_device(args, enable=args.action in ("jog", "home", "level"))
     rc = 0
     try:
-        rc = _device_action(dev, args)
+        rc = _device_action(dev, rig, args)
     except KeyboardInterrupt:  # Ctrl-C / SIGTERM / SIGHUP: stop here, close the port cleanly
         say(f"interrupted: {args.action} stopped")
     finally:
-        # jog leaves the motor where it was sent (the device's own watchdog eases it home after its
-        # timeout); the other actions leave the platform parked or untouched.
+        manual = dev.status is not None and dev.status.has(P.Flags.MANUAL)
+        if args.action in ("jog", "level") and manual:
+            with contextlib.suppress(P3dofError):  # leaving manual mode parks
+                dev.manual(False)
+                dev.park(timeout=args.timeout)
         dev.close(park=False)
     return rc
 
 
-def _device_action(dev: Any, args: argparse.Namespace) -> int:
+def _hold(args: argparse.Namespace, dev: Any) -> None:
+    """Keep a jogged motor where it is until released: Enter on a terminal, else ``--hold`` s."""
+    if args.hold is None and sys.stdin.isatty():
+        say("holding (manual mode: the device watchdog is off, limits and e-stop stay); press Enter to release")
+        sys.stdin.readline()
+    else:
+        end = time.monotonic() + (args.hold or 0.0)
+        while time.monotonic() < end:
+            dev.request_status()
+            time.sleep(0.05)
+
+
+def _set_zero(dev: Any, rig: Any, args: argparse.Namespace) -> int:
+    from ..rig import save_offsets
+
+    st = dev.request_status()
+    if st is None:
+        raise InvalidInputError("device", args.url, "no STATUS: cannot read the shaft positions")
+    now = dev.actuators.from_steps(st.positions)  # crank angles with the current offsets
+    old = np.array([m.zero_offset for m in dev.actuators.motors])
+    motors = [args.motor] if args.motor else [1, 2, 3]
+    new = old.copy()
+    for n in motors:
+        new[n - 1] = old[n - 1] - now[n - 1]  # the current shaft position becomes the crank's 0
+    for n in motors:
+        print(f"motor {n}: zero offset {math.degrees(old[n - 1]):+.4f} deg -> {math.degrees(new[n - 1]):+.4f} deg")
+    if not args.yes:
+        if not sys.stdin.isatty():
+            raise InvalidInputError("--yes", None, "confirm with --yes (no terminal to ask on)")
+        if input(f"write to {rig.path}? [y/N] ").strip().lower() not in ("y", "yes"):
+            print("nothing written")
+            return 0
+    save_offsets(rig.path, {n: float(math.degrees(new[n - 1])) for n in motors})
+    print(f"wrote the offsets to {rig.path}")
+    return 0
+
+
+def _device_action(dev: Any, rig: Any, args: argparse.Namespace) -> int:
     rc = 0
     if args.action == "home":
         ok = dev.home(timeout=args.timeout)
@@ -105,20 +201,34 @@ def _device_action(dev: Any, args: argparse.Namespace) -> int:
         print("parked" if ok else "park NOT completed within the timeout")
         rc = 0 if ok else 1
     elif args.action == "jog":
+        lim = rig.geometry.motor_limit
+        want = math.radians(args.deg)
+        if abs(want) > lim:
+            say(
+                f"jog: {args.deg:g} deg is beyond the limit; clamped to {math.degrees(math.copysign(lim, want)):+g} deg"
+            )
+        dev.manual(True)
         s = dev.request_status()
-        goal = np.array(s.positions) * dev.step_angle if s else np.zeros(3)
-        goal[args.motor - 1] = math.radians(args.deg)
+        goal = dev.actuators.from_steps(s.positions) if s else np.zeros(3)
+        goal[args.motor - 1] = max(-lim, min(lim, want))
         ok = dev.move_to(goal, timeout=args.timeout)
         pos = dev.positions
         at = math.degrees(pos[args.motor - 1]) if pos is not None else float("nan")
         print(
-            f"motor {args.motor} at {at:+.3f} deg (steps of {math.degrees(dev.step_angle):.3f} deg)"
+            f"motor {args.motor} at {at:+.3f} deg (steps of {math.degrees(dev.actuators[args.motor - 1].crank_step):.4f} deg)"
             + ("" if ok else "; NOT reached within the timeout")
         )
         rc = 0 if ok else 1
+        _hold(args, dev)
+    elif args.action == "set-zero":
+        rc = _set_zero(dev, rig, args)
+    elif args.action == "level":
+        from .level import level_session
+
+        rc = level_session(dev, rig, args)
     else:
         dev.request_status()
-        _print_status(args.url, dev.report(), args.json)
+        _print_status(dev.url, dev.report(), args.json)
     return rc
 
 
@@ -146,16 +256,29 @@ def add_parsers(sub: Any) -> None:
         metavar="N",
         help="fault injection: drop the TCP client after N frames",
     )
+    add_rig_arg(p)
     p.set_defaults(func=cmd_emulate)
 
-    p = sub.add_parser("device", help="talk to a motor controller: status, home, park, jog")
-    p.add_argument("action", choices=("status", "home", "park", "jog"))
-    p.add_argument("url", help="serial port or pyserial URL (socket://HOST:PORT, /dev/ttyACM0, COM3)")
-    p.add_argument("--motor", type=int, choices=(1, 2, 3), help="jog: motor 1, 2 or 3")
+    p = sub.add_parser(
+        "device",
+        help="talk to a motor controller: list, status, home, park, jog, set-zero, level",
+        description="list: serial ports; status; home; park; jog (manual mode: holds until released, then "
+        "parks); set-zero (the current shaft position becomes the zero, saved in the rig file); level "
+        "(interactive: +/- per motor, saves the offsets).",
+    )
+    p.add_argument("action", choices=("list", "status", "home", "park", "jog", "set-zero", "level"))
+    p.add_argument("url", nargs="?", help="serial port or pyserial URL (default: the rig's [link] port)")
+    p.add_argument("--motor", type=int, choices=(1, 2, 3), help="jog: motor 1, 2 or 3; set-zero: only this motor")
     p.add_argument("--deg", type=finite, default=0.0, help="jog: target angle [deg] (within the motor limit)")
-    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--clamp", action="store_true", help="jog: clamp a target beyond the limit (and say so)")
+    p.add_argument(
+        "--hold", type=ranged(0.0, 86400.0, "s"), metavar="S", help="jog: hold S seconds (default: until Enter)"
+    )
+    p.add_argument("--yes", action="store_true", help="set-zero: write without asking")
+    p.add_argument("--baud", type=int, help="baud rate (default: the rig's, 115200)")
     p.add_argument(
         "--timeout", type=ranged(0.01, 3600.0, "s"), default=10.0, metavar="S", help="wait at most S seconds for motion"
     )
-    p.add_argument("--json", action="store_true", help="status as JSON")
+    p.add_argument("--json", action="store_true", help="status / list as JSON")
+    add_rig_arg(p)
     p.set_defaults(func=cmd_device)

@@ -7,15 +7,19 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ._common import emit
+from ._common import add_rig_arg, emit, rig_from_args
 
 
 def cmd_scene(args: argparse.Namespace) -> int:
-    from .. import scene
+    from .. import reference, scene
+    from ..geometry import TABLE_I
+    from ..kinematics import Platform
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    vis, rows = scene.reference_scene()
+    g = rig_from_args(args).geometry
+    refs = None if g == TABLE_I else reference.generate(g)  # the rig's own MuJoCo-assembled poses
+    vis, rows = scene.reference_scene(platform=Platform(g), refs=refs)
     try:
         html = out / "reference_poses.html"
         html.write_text(vis.static_html())
@@ -49,6 +53,7 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--out", default="scene-out", metavar="DIR", help="output folder (default scene-out)")
     p.add_argument("--screenshot", action="store_true", help="also render a PNG with headless Chromium")
     p.add_argument("--json", action="store_true", help="print JSON")
+    add_rig_arg(p)
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("reference-poses", help="regenerate the MuJoCo-assembled reference poses (Table I)")

@@ -631,6 +631,11 @@ class Device:
     def enable(self) -> None:
         self.command(P.MsgType.ENABLE)
 
+    def manual(self, on: bool = True) -> None:
+        """Enter (or leave) manual mode: the device's streaming watchdog is suspended, so a jogged
+        motor holds its position; limits and e-stop stay. Leave it with ``manual(False)`` and park."""
+        self.command(P.MsgType.MANUAL, bytes([1 if on else 0]))
+
     def disable(self) -> None:
         self.command(P.MsgType.DISABLE)
 

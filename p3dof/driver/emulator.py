@@ -75,16 +75,22 @@ class Faults:
 class EmulatedDevice:
     """The device logic, independent of the transport: ``receive(bytes) -> bytes`` to send back."""
 
-    def __init__(self, protocol_version: int = P.PROTOCOL_VERSION, log_path: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        protocol_version: int = P.PROTOCOL_VERSION,
+        log_path: str | Path | None = None,
+        config: P.Config | None = None,
+    ) -> None:
         self.protocol_version = protocol_version
         self.parser = P.Parser()
-        self.config = P.Config()
+        self.config = config or P.Config()
         self.configured = False
         self.enabled = False
         self.homed = False
         self.estop = False
         self.watchdog = False
         self.limit_hit = False
+        self.manual = False
         self.target = [0, 0, 0]
         self.accepted = 0
         self.rejected = 0
@@ -140,6 +146,7 @@ class EmulatedDevice:
         with self._lock:
             if (
                 self.enabled
+                and not self.manual
                 and not self.watchdog
                 and time.monotonic() - self._last_setpoint > self.config.watchdog_ms / 1000.0
             ):
@@ -169,6 +176,7 @@ class EmulatedDevice:
             | (P.Flags.WATCHDOG if self.watchdog else 0)
             | (P.Flags.LIMIT_HIT if self.limit_hit else 0)
             | (P.Flags.CONFIGURED if self.configured else 0)
+            | (P.Flags.MANUAL if self.manual else 0)
         )
         return P.Status(
             (self.positions[0], self.positions[1], self.positions[2]),
@@ -276,6 +284,12 @@ class EmulatedDevice:
             if f.type == T.RESET_ESTOP:
                 self.estop = False
                 return self._ack(f)
+            if f.type == T.MANUAL:
+                if len(f.payload) != 1:
+                    return self._nack(f, P.NackReason.BAD_LENGTH)
+                self.manual = bool(f.payload[0])
+                self._last_setpoint = time.monotonic()
+                return self._ack(f)
             if f.type == T.CONFIG_REQUEST:
                 self._tx_seq = (self._tx_seq + 1) & 0xFF
                 return P.encode_config(self._tx_seq, f.seq, self.config)
@@ -295,6 +309,7 @@ class Emulator:
         faults: :class:`Faults`.
         log: CSV log of accepted setpoints and positions.
         protocol_version: What HELLO_REPLY reports (a wrong one tests the host's refusal).
+        config: The configuration it runs with before the host sends one (e.g. from a rig file).
     """
 
     def __init__(
@@ -305,12 +320,13 @@ class Emulator:
         log: str | Path | None = None,
         protocol_version: int = P.PROTOCOL_VERSION,
         host: str = "127.0.0.1",
+        config: P.Config | None = None,
     ) -> None:
         if mode not in ("pty", "tcp"):
             raise ValueError("mode must be 'pty' or 'tcp'")
         self.mode = mode
         self.faults = faults or Faults()
-        self.device = EmulatedDevice(protocol_version, log)
+        self.device = EmulatedDevice(protocol_version, log, config)
         self._rng = random.Random(self.faults.seed)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []

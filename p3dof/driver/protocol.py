@@ -38,6 +38,7 @@ class MsgType(IntEnum):
     STATUS_REQUEST = 0x09
     RESET_ESTOP = 0x0A
     CONFIG_REQUEST = 0x0B
+    MANUAL = 0x0C  # u8 1: manual mode (the device watchdog is suspended, limits and e-stop stay), 0: leave
     # device -> host
     HELLO_REPLY = 0x81
     STATUS = 0x82
@@ -64,6 +65,7 @@ class Flags(IntEnum):
     WATCHDOG = 0x08
     LIMIT_HIT = 0x10
     CONFIGURED = 0x20
+    MANUAL = 0x40
 
 
 class Capability(IntEnum):
@@ -85,6 +87,7 @@ COMMANDS = frozenset(
         MsgType.CONFIGURE,
         MsgType.RESET_ESTOP,
         MsgType.CONFIG_REQUEST,
+        MsgType.MANUAL,
     }
 )
 """Host -> device messages that are answered (ACK/NACK or HELLO_REPLY) and retried on timeout."""

@@ -1,0 +1,162 @@
+"""Rig commands: ``rig init``, ``rig check``, ``rig show``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import InvalidInputError, P3dofError
+from ..rig import Rig, RigError, default_path, resolve_path, template
+from ._common import EXIT_ERROR, EXIT_OK, add_rig_arg, rig_from_args, say
+
+
+def cmd_rig_init(args: argparse.Namespace) -> int:
+    text = template()
+    if not args.out:
+        sys.stdout.write(text)
+        return EXIT_OK
+    out = Path(args.out).expanduser()
+    if out.exists() and not args.force:
+        raise InvalidInputError("--out", str(out), "exists; --force overwrites it")
+    from ..outputs import check_output_file
+
+    check_output_file(out)
+    out.write_text(text)
+    say(f"wrote {out}: edit it for your seat, then `p3dof rig check {out}`")
+    return EXIT_OK
+
+
+def cueing_demand(rig: Rig, duration: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+    """Peak and 99th-percentile crank speed [rad/s] per motor that the rig's cueing asks for on the
+    bundled session (closed-form IK of the soft-limited cue, no rate limit)."""
+    from ..cueing import MotionCueing, load_profile
+    from ..kinematics import Platform
+    from ..telemetry import open_source
+    from ..workspace import WorkspaceLimiter
+
+    platform = Platform(rig.geometry)
+    profile = load_profile(rig.profile_for("sample"))
+    cue = MotionCueing(profile)
+    lim = WorkspaceLimiter(platform, profile.platform.soft_knee, profile.platform.soft_margin)
+    src = open_source("sample")
+    dt = 0.01
+    targets = []
+    for k in range(int(duration / dt) + 1):
+        for s in src.poll(k * dt):
+            targets.append(lim(cue.update(s, dt))[0].as_array())
+    t = np.array(targets)
+    b = platform.inverse_batch(t[:, 0], t[:, 1], t[:, 2])
+    m = np.where(b.reachable[:, None], b.motor_angles, np.nan)
+    v = np.abs(np.diff(m, axis=0)) / dt
+    return np.nanmax(v, axis=0), np.nanpercentile(v, 99, axis=0)
+
+
+def cmd_rig_check(args: argparse.Namespace) -> int:
+    from ..cueing import load_profile
+    from ..kinematics import Platform
+    from ..solving import load_solvers
+    from ..workspace import extents, motor_rates_at
+
+    path = Path(args.file).expanduser()
+    problems: list[str] = []
+    rig: Rig | None = None
+    try:
+        rig = Rig.load(path)
+    except RigError as e:
+        problems += e.problems
+    if rig is not None:
+        for name, prof in [
+            ("cueing.profile", rig.cueing),
+            *((f"cueing.sources.{k}", v) for k, v in rig.cueing_by_source.items()),
+        ]:
+            try:
+                load_profile(prof)
+            except P3dofError as e:
+                problems.append(f"{name}: {e}")
+        solvers = load_solvers()
+        if rig.solver not in solvers.available():
+            problems.append(
+                f"solver.name: {rig.solver!r} is not available; available: {', '.join(solvers.available())}"
+            )
+        else:
+            try:
+                solvers.create(rig.solver, Platform(rig.geometry), limits=rig.limits, **rig.solver_options)
+            except P3dofError as e:
+                problems.append(f"solver.options: {e}")
+    if problems:
+        say(f"error: {path}: {len(problems)} problem(s):")
+        for p in problems:
+            print(f"  {p}", file=sys.stderr)
+        return EXIT_ERROR
+    assert rig is not None
+    platform = Platform(rig.geometry)
+    ext = extents(platform).as_human()
+    rates = motor_rates_at(platform)
+    peak, p99 = cueing_demand(rig)
+    speeds = np.array([m.max_speed for m in rig.actuators.motors])
+    ok = bool(np.all(peak <= speeds))
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "file": str(path),
+                    "valid": True,
+                    "workspace": ext,
+                    "motor_speed_at_home_deg_s": rates.as_dict(),
+                    "cueing_demand_peak_deg_s": np.degrees(peak).tolist(),
+                    "cueing_demand_p99_deg_s": np.degrees(p99).tolist(),
+                    "max_speed_deg_s": np.degrees(speeds).tolist(),
+                    "speed_ok": ok,
+                },
+                indent=2,
+            )
+        )
+        return EXIT_OK
+    print(f"{path}: valid")
+    for line in rig.describe():
+        print(f"  {line}")
+    print("workspace (pure axes from home, within the motor limits):")
+    print(
+        f"  heave {ext['heave_down_mm']:+.1f} .. {ext['heave_up_mm']:+.1f} mm, roll +/-{ext['roll_deg']:.2f} deg, "
+        f"pitch {ext['pitch_nose_up_deg']:+.2f} (nose up) .. {ext['pitch_nose_down_deg']:+.2f} deg (nose down)"
+    )
+    print("motor speed the cueing demands on the bundled session (peak / 99th percentile vs the rig's limit):")
+    for n in range(3):
+        verdict = "ok" if peak[n] <= speeds[n] else "EXCEEDS: the rate limit will slow the motion"
+        print(
+            f"  motor {n + 1}: {math.degrees(peak[n]):6.1f} / {math.degrees(p99[n]):6.1f} deg/s "
+            f"vs {math.degrees(speeds[n]):6.1f} deg/s  {verdict}"
+        )
+    return EXIT_OK
+
+
+def cmd_rig_show(args: argparse.Namespace) -> int:
+    rig = rig_from_args(args)
+    src = resolve_path(getattr(args, "rig", None))
+    for line in rig.describe():
+        print(line)
+    if src is None:
+        print(f"(no rig file: --rig FILE, $P3DOF_RIG or {default_path()} would be used)")
+    return EXIT_OK
+
+
+def add_parsers(sub: Any) -> None:
+    p = sub.add_parser("rig", help="the rig file: init (a commented template), check FILE, show (effective settings)")
+    rs = p.add_subparsers(dest="rig_command", metavar="ACTION", required=True)
+    q = rs.add_parser("init", help="write a commented rig file with the defaults (stdout, or --out FILE)")
+    q.add_argument("--out", metavar="FILE", help=f"where to write it (e.g. {default_path()})")
+    q.add_argument("--force", action="store_true", help="overwrite an existing file")
+    q.set_defaults(func=cmd_rig_init)
+    q = rs.add_parser("check", help="validate a rig file (every problem listed) and print its workspace and speeds")
+    q.add_argument("file", metavar="FILE")
+    q.add_argument("--json", action="store_true", help="print JSON")
+    q.set_defaults(func=cmd_rig_check)
+    q = rs.add_parser("show", help="the effective settings (--rig, $P3DOF_RIG, the per-user file or the defaults)")
+    add_rig_arg(q)
+    q.set_defaults(func=cmd_rig_show)
