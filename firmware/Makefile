@@ -8,7 +8,7 @@ ARDMK_DIR     = /usr/share/arduino
 AVR_TOOLS_DIR = /usr
 TARGET        = p3dof_controller
 LOCAL_INO_SRCS = p3dof_controller/p3dof_controller.ino
-CXXFLAGS     += -DDECIMAL_DIG=__DECIMAL_DIG__
+CXXFLAGS     += -DDECIMAL_DIG=__DECIMAL_DIG__ -I$(CURDIR)/p3dof_controller $(EXTRA_FLAGS)
 
 include /usr/share/arduino/Arduino.mk
 

@@ -29,6 +29,17 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+def _build(out, flags=""):
+    r = subprocess.run(
+        ["make", "-C", str(FW), f"OBJDIR={out}/build", f"EXTRA_FLAGS={flags}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return out / "build" / "p3dof_controller.elf"
+
+
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
     out = tmp_path_factory.mktemp("fw")
@@ -70,7 +81,7 @@ def firmware(build):
 
 
 def _counts(log):
-    last = log.read_text().strip().splitlines()[-1].split()
+    last = [ln for ln in log.read_text().strip().splitlines() if not ln.startswith("#")][-1].split()
     return [int(x) for x in last[1:]]
 
 
@@ -161,3 +172,109 @@ def test_firmware_validates_configure_and_answers_repeats_once(firmware):
         after = dev.request_status()
         assert after.lost == before.lost == 0  # a repeat is not a gap in the SEQ books
         assert P.Capability.RETRANSMIT & dev.hello.capabilities
+
+
+# ------------------------------------------------- homing switches and the hardware e-stop
+
+SWITCH_AT = -210  # config.h: where each switch trips, microsteps from the zero
+
+
+@pytest.fixture(scope="module")
+def switch_build(build, tmp_path_factory):
+    _, sim, _ = build
+    return _build(tmp_path_factory.mktemp("fw-switches"), "-DP3DOF_SWITCHES=1 -DP3DOF_ESTOP_INPUT=1"), sim
+
+
+def _start_sim(sim, elf, log, *args):
+    if os.path.exists(PTY):
+        os.unlink(PTY)
+    proc = subprocess.Popen([str(sim), str(elf), str(log), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not os.path.exists(PTY):
+        time.sleep(0.05)
+    assert os.path.exists(PTY), "simavr did not create its pty"
+    return proc
+
+
+def _stop_sim(proc):
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def test_homing_to_switches_counts_the_pulses(switch_build, tmp_path):
+    elf, sim = switch_build
+    log = tmp_path / "steps.log"
+    start = (300, -100, 50)  # where the shafts really are at power-up (the device counts from 0 there)
+    proc = _start_sim(
+        sim, elf, log, "--start", ",".join(map(str, start)), "--switch-at", f"{SWITCH_AT},{SWITCH_AT},{SWITCH_AT}"
+    )
+    try:
+        with Device(PTY, reset_wait=0) as dev:
+            assert dev.has_switches and P.Capability.ESTOP_INPUT & dev.hello.capabilities
+            assert dev.home(timeout=30)
+            s = dev.request_status()
+            assert s.positions == (0, 0, 0) and s.homing_failed == 0 and not s.has(P.Flags.HOMING)
+            time.sleep(0.1)
+            # the shafts really are at the zero: start + net pulses == 0 for every motor
+            assert [a + b for a, b in zip(start, _counts(log))] == [0, 0, 0], _counts(log)
+    finally:
+        _stop_sim(proc)
+
+
+def test_homing_fails_when_a_switch_never_triggers(switch_build, tmp_path):
+    from p3dof.driver import DeviceError
+
+    elf, sim = switch_build
+    proc = _start_sim(
+        sim, elf, tmp_path / "steps.log", "--start", "100,100,100", "--switch-at", f"{SWITCH_AT},none,{SWITCH_AT}"
+    )
+    try:
+        dev = Device(PTY, reset_wait=0)
+        dev.open()
+        with pytest.raises(DeviceError, match="motor 2's switch never triggered"):
+            dev.home(timeout=30)
+        s = dev.request_status()
+        assert s.homing_failed == 2 and not s.has(P.Flags.ENABLED)  # the drivers went limp
+        assert "HOMING_FAILED(motor 2)" in dev.report().flags
+        dev.close(park=False)
+    finally:
+        _stop_sim(proc)
+
+
+def test_estop_pin_stops_the_pulses_within_a_tick(switch_build, tmp_path):
+    import signal
+
+    elf, sim = switch_build
+    log = tmp_path / "steps.log"
+    proc = _start_sim(sim, elf, log)
+    try:
+        dev = Device(PTY, reset_wait=0)
+        dev.open()
+        for i in range(60):
+            dev.send_setpoint(np.radians([0.5 * i, -0.4 * i, 0.3 * i]))
+            time.sleep(0.01)
+        assert any(_counts(log))
+        proc.send_signal(signal.SIGUSR1)  # the e-stop loop opens
+        time.sleep(0.5)
+        s = dev.request_status()
+        assert s.has(P.Flags.ESTOP) and not s.has(P.Flags.ENABLED) and s.estop_input
+        lines = log.read_text().splitlines()
+        mark = next(i for i, ln in enumerate(lines) if ln.startswith("# estop 1"))
+        fields = lines[mark].split()
+        at_open = [int(x) for x in fields[-3:]]
+        after = [ln.split() for ln in lines[mark + 1 :] if not ln.startswith("#")]
+        settled = {tuple(int(x) for x in a[1:]) for a in after}
+        assert len(settled) == 1, settled  # no pulse in any later log line
+        final = list(next(iter(settled)))
+        # at most one pulse per motor after the loop opened: the planner stops within one 0.5 ms tick
+        assert all(abs(a - b) <= 1 for a, b in zip(final, at_open)), (final, at_open)
+        assert final == list(s.positions)  # the device stopped where it says
+        with pytest.raises(Exception, match="ESTOP_ACTIVE"):
+            dev.reset_estop()  # refused while the loop is open
+        proc.send_signal(signal.SIGUSR2)
+        time.sleep(0.1)
+        dev.reset_estop()
+        assert dev.park(timeout=10)
+        dev.close(park=False)
+    finally:
+        _stop_sim(proc)

@@ -382,3 +382,61 @@ def test_soft_start_eases_in_after_a_pause():
     jump_hard = np.abs(np.diff(hard.target[i - 1 : i + 5], axis=0)).max()
     assert jump_soft < 0.2 * jump_hard, (jump_soft, jump_hard)
     assert soft.summary.limit_violations == 0
+
+
+def test_emulator_homes_to_its_switches_and_fails_without_one():
+    start = (250, -60, 90)
+    d = EmulatedDevice(switches=(-210, -210, -210), start=start)
+    with Emulator("tcp", device=d) as emu, Device(emu.url) as dev:
+        assert dev.has_switches
+        assert dev.home(timeout=20)
+        assert [emu.device.real_position(n) for n in range(3)] == [0, 0, 0]  # really at the zero
+        # seek + back off + re-seek, then to zero: at least the distance to the switch and back
+        for n in range(3):
+            assert d.home_pulses[n] >= start[n] + 210 + 2 * d.HOME_BACKOFF
+        st = dev.request_status()
+        assert st.inputs == 0 and st.homing_failed == 0
+    d2 = EmulatedDevice(switches=(-210, None, -210), start=(0, 0, 0))
+    with Emulator("tcp", device=d2) as emu, Device(emu.url) as dev:
+        with pytest.raises(DeviceError, match="motor 2's switch never triggered"):
+            dev.home(timeout=20)
+        assert not d2.enabled and d2.homing_failed == 2
+        dev.close(park=False)
+
+
+def test_emulator_limit_switch_and_estop_loop():
+    d = EmulatedDevice(switches=(-60, -60, -60), estop_input=True)
+    with Emulator("tcp", device=d) as emu, Device(emu.url) as dev:
+        for _ in range(200):  # drive motor 1 down into its switch (60 microsteps below zero)
+            dev.send_setpoint([-0.6, 0.0, 0.0])
+            time.sleep(0.01)
+            if d.limit_hit:
+                break
+        assert d.limit_hit and d.switch_triggered(0) and d.positions[0] == -60  # stopped where it opened
+        rejected = d.rejected
+        dev.send_setpoint([-0.6, 0.0, 0.0])
+        assert dev.flush() and dev.request_status().rejected > rejected  # refused until re-homed
+        d.open_estop_loop()
+        time.sleep(0.05)
+        st = dev.request_status()
+        assert st.has(P.Flags.ESTOP) and st.estop_input and not st.has(P.Flags.ENABLED)
+        with pytest.raises(DeviceError, match="ESTOP_ACTIVE"):
+            dev.reset_estop()
+        d.open_estop_loop(False)
+        dev.reset_estop()
+        dev.close(park=False)
+
+
+def test_emulate_cli_with_switches(capsys):
+    import threading
+
+    from p3dof.cli import main as cli
+
+    t = threading.Thread(
+        target=cli,
+        args=(["emulate", "--tcp", "0", "--duration", "0.3", "--switch-at=-210,none,-210", "--start", "5,5,5"],),
+    )
+    t.start()
+    t.join(timeout=10)
+    assert "p3dof device emulator" in capsys.readouterr().out
+    assert cli(["emulate", "--switch-at=1,2", "--duration", "0.1"]) == 1

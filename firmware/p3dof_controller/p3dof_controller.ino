@@ -13,6 +13,8 @@
 
 #include <Arduino.h>
 
+#include "config.h"
+
 #define PROTOCOL_VERSION 1
 #define FW_MAJOR 0
 #define FW_MINOR 1
@@ -27,8 +29,9 @@ enum {
   T_HELLO_REPLY = 0x81, T_STATUS = 0x82, T_ACK = 0x83, T_NACK = 0x84, T_CONFIG = 0x85
 };
 enum { N_UNKNOWN_TYPE = 1, N_BAD_LENGTH = 2, N_OUT_OF_LIMITS = 3, N_ESTOP_ACTIVE = 4, N_NOT_ENABLED = 5, N_BAD_VALUE = 8 };
-#define CAPABILITIES 0x1F  // status stream, soft limits, watchdog, homing (to 0), retransmission
-enum { F_ENABLED = 0x01, F_HOMED = 0x02, F_ESTOP = 0x04, F_WATCHDOG = 0x08, F_LIMIT_HIT = 0x10, F_CONFIGURED = 0x20, F_MANUAL = 0x40 };
+// status stream, soft limits, watchdog, homing (to 0), retransmission; + switches, + e-stop input
+#define CAPABILITIES (0x1F | (P3DOF_SWITCHES ? 0x20 : 0) | (P3DOF_ESTOP_INPUT ? 0x40 : 0))
+enum { F_ENABLED = 0x01, F_HOMED = 0x02, F_ESTOP = 0x04, F_WATCHDOG = 0x08, F_LIMIT_HIT = 0x10, F_CONFIGURED = 0x20, F_MANUAL = 0x40, F_HOMING = 0x80 };
 
 static const uint8_t STEP_PIN[3] = {4, 6, 8};
 static const uint8_t DIR_PIN[3] = {5, 7, 9};
@@ -57,6 +60,29 @@ static uint8_t cmd_seq = 0, cmd_type = 0, cmd_reply_type = 0, cmd_reply_len = 0;
 static uint8_t cmd_reply[16];
 static bool have_cmd = false;
 static uint32_t last_setpoint_ms = 0;
+
+// ---------------------------------------------------------------- switches, homing, e-stop input
+enum { H_IDLE = 0, H_SEEK, H_BACKOFF, H_RESEEK, H_DONE };
+static uint8_t home_state[3];
+static int16_t home_travel[3];
+static int32_t home_acc[3];
+static bool homing = false, switch_fault = false;
+static uint8_t homing_failed = 0;  // 0, or the motor (1..3) whose switch never triggered
+#if P3DOF_SWITCHES
+static const uint8_t HOME_PIN[3] = {HOME_PIN_1, HOME_PIN_2, HOME_PIN_3};
+static const int16_t SWITCH_AT[3] = HOME_SWITCH_AT;
+static bool triggered(uint8_t i) { return digitalRead(HOME_PIN[i]) == HIGH; }  // NC: open = HIGH
+#else
+static bool triggered(uint8_t) { return false; }
+#endif
+static uint8_t inputs() {
+  uint8_t b = 0;
+  for (uint8_t i = 0; i < 3; i++) if (triggered(i)) b |= 1 << i;
+#if P3DOF_ESTOP_INPUT
+  if (digitalRead(ESTOP_PIN) == HIGH) b |= 0x08;
+#endif
+  return b;
+}
 
 // --------------------------------------------------------------------------- CRC-16/CCITT
 static uint16_t crc_update(uint16_t crc, uint8_t b) {
@@ -106,12 +132,13 @@ static void nack(uint8_t seq, uint8_t type, uint8_t reason) {
 
 static uint8_t flags() {
   bool homed = !pos[0] && !pos[1] && !pos[2] && !tgt[0] && !tgt[1] && !tgt[2];
-  return (enabled ? F_ENABLED : 0) | (homed ? F_HOMED : 0) | (estop ? F_ESTOP : 0) | (watchdog ? F_WATCHDOG : 0) |
-         (limit_hit ? F_LIMIT_HIT : 0) | (configured ? F_CONFIGURED : 0) | (manual ? F_MANUAL : 0);
+  return (enabled ? F_ENABLED : 0) | (homed && !homing ? F_HOMED : 0) | (estop ? F_ESTOP : 0) |
+         (watchdog ? F_WATCHDOG : 0) | (limit_hit ? F_LIMIT_HIT : 0) | (configured ? F_CONFIGURED : 0) |
+         (manual ? F_MANUAL : 0) | (homing ? F_HOMING : 0);
 }
 
 static void send_status() {
-  uint8_t p[28];
+  uint8_t p[30];
   noInterrupts();
   for (uint8_t i = 0; i < 3; i++) { put16(p + 2 * i, pos[i]); put16(p + 6 + 2 * i, tgt[i]); }
   interrupts();
@@ -122,7 +149,13 @@ static void send_status() {
   put32(p + 19, accepted);
   put32(p + 23, lost);
   p[27] = last_seq;
+#if P3DOF_SWITCHES || P3DOF_ESTOP_INPUT
+  p[28] = inputs();
+  p[29] = homing_failed;
+  send_frame(T_STATUS, p, 30);
+#else
   send_frame(T_STATUS, p, 28);
+#endif
 }
 
 static void set_enabled(bool on) {
@@ -132,6 +165,7 @@ static void set_enabled(bool on) {
 
 // ------------------------------------------------------------------------------ handling
 static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len);
+static void do_estop();
 
 static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
   bool command = is_command(type);
@@ -168,6 +202,7 @@ static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
       if (len != 6) { rejected++; nack(seq, type, N_BAD_LENGTH); return; }
       if (estop) { rejected++; nack(seq, type, N_ESTOP_ACTIVE); return; }
       if (!enabled) { rejected++; nack(seq, type, N_NOT_ENABLED); return; }
+      if (homing || switch_fault) { rejected++; limit_hit = true; nack(seq, type, N_OUT_OF_LIMITS); return; }
       int16_t s[3];
       for (uint8_t i = 0; i < 3; i++) {
         s[i] = get16(p + 2 * i);
@@ -213,6 +248,15 @@ static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
       return;
     case T_DISABLE: set_enabled(false); ack(seq, type); return;
     case T_HOME:
+#if P3DOF_SWITCHES
+      if (estop) { nack(seq, type, N_ESTOP_ACTIVE); return; }
+      if (!enabled) { nack(seq, type, N_NOT_ENABLED); return; }
+      for (uint8_t i = 0; i < 3; i++) { home_state[i] = H_SEEK; home_travel[i] = 0; home_acc[i] = 0; vel[i] = 0; }
+      homing = true; homing_failed = 0; switch_fault = false; limit_hit = false;
+      last_setpoint_ms = millis();
+      ack(seq, type);
+      return;
+#endif
     case T_PARK:
       if (estop) { nack(seq, type, N_ESTOP_ACTIVE); return; }
       noInterrupts();
@@ -222,14 +266,16 @@ static void execute(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
       ack(seq, type);
       return;
     case T_ESTOP:
-      estop = true;
-      set_enabled(false);
       noInterrupts();
-      for (uint8_t i = 0; i < 3; i++) { tgt[i] = pos[i]; vel[i] = 0; acc[i] = 0; }
+      do_estop();
       interrupts();
       ack(seq, type);
       return;
-    case T_RESET_ESTOP: estop = false; ack(seq, type); return;
+    case T_RESET_ESTOP:
+#if P3DOF_ESTOP_INPUT
+      if (digitalRead(ESTOP_PIN) == HIGH) { nack(seq, type, N_ESTOP_ACTIVE); return; }  // loop still open
+#endif
+      estop = false; switch_fault = false; ack(seq, type); return;
     case T_MANUAL:  // the watchdog is suspended while a person jogs; limits and e-stop stay
       if (len != 1) { nack(seq, type, N_BAD_LENGTH); return; }
       manual = p[0] != 0;
@@ -278,7 +324,77 @@ static void parse(uint8_t b) {
 }
 
 // ------------------------------------------------------------------------------- motion
+static void do_estop() {
+  estop = true;
+  set_enabled(false);
+  homing = false;
+  for (uint8_t i = 0; i < 3; i++) { tgt[i] = pos[i]; vel[i] = 0; acc[i] = 0; }
+}
+
+static void pulse(uint8_t i, int8_t step) {
+  digitalWrite(DIR_PIN[i], step > 0 ? HIGH : LOW);
+  digitalWrite(STEP_PIN[i], HIGH);
+  delayMicroseconds(3);  // DM860-class drivers need >= 2.5 us pulses
+  digitalWrite(STEP_PIN[i], LOW);
+  pos[i] += step;
+}
+
+#if P3DOF_SWITCHES
+// The homing sequence, one planner tick: seek the switch, back off, re-seek slowly, then the switch
+// position is known (SWITCH_AT) and the normal planner takes the motor to zero.
+static void homing_tick() {
+  bool all_done = true;
+  for (uint8_t i = 0; i < 3; i++) {
+    uint8_t st = home_state[i];
+    if (st == H_DONE) continue;
+    all_done = false;
+    int32_t speed = st == H_RESEEK ? HOME_SLOW_SPEED : HOME_SEEK_SPEED;
+    int8_t dir = st == H_BACKOFF ? 1 : -1;
+    bool trig = triggered(i);
+    if (st == H_SEEK && trig) { home_state[i] = H_BACKOFF; home_travel[i] = 0; continue; }
+    if (st == H_BACKOFF && !trig && home_travel[i] >= HOME_BACKOFF) { home_state[i] = H_RESEEK; home_travel[i] = 0; continue; }
+    if (st == H_RESEEK && trig) {
+      noInterrupts();
+      pos[i] = SWITCH_AT[i];  // now the position is known
+      tgt[i] = pos[i];
+      interrupts();
+      home_state[i] = H_DONE;
+      continue;
+    }
+    if (home_travel[i] > HOME_MAX_TRAVEL) {  // no switch: stop everything, report which motor
+      homing = false;
+      homing_failed = i + 1;
+      for (uint8_t j = 0; j < 3; j++) { tgt[j] = pos[j]; vel[j] = 0; }
+      set_enabled(false);  // positions unknown: the drivers go limp until the host acts
+      return;
+    }
+    home_acc[i] += speed;
+    if (home_acc[i] >= (int32_t)TICK_HZ) {
+      home_acc[i] -= TICK_HZ;
+      pulse(i, dir);
+      home_travel[i]++;
+    }
+  }
+  if (all_done) {
+    homing = false;
+    noInterrupts();
+    tgt[0] = tgt[1] = tgt[2] = 0;  // the normal planner takes the motors to zero
+    interrupts();
+    last_setpoint_ms = millis();
+  }
+}
+#endif
+
 static void motion_tick() {
+#if P3DOF_ESTOP_INPUT
+  if (!estop && digitalRead(ESTOP_PIN) == HIGH) do_estop();  // latched in the device itself
+#endif
+#if P3DOF_SWITCHES
+  if (homing) {
+    if (enabled && !estop) homing_tick();
+    return;
+  }
+#endif
   if (enabled && !manual && !watchdog && cfg_watchdog_ms && (uint32_t)(millis() - last_setpoint_ms) > cfg_watchdog_ms) {
     watchdog = true;  // host silent: ease home at the configured speed and acceleration
     tgt[0] = tgt[1] = tgt[2] = 0;
@@ -303,12 +419,16 @@ static void motion_tick() {
     if (step && (step > 0) != (err > 0)) { vel[i] = 0; acc[i] = 0; step = 0; }  // never step away from the target
     if (step) {
       int16_t np = pos[i] + step;
-      if (np > cfg_soft_limit || np < -cfg_soft_limit) { vel[i] = 0; acc[i] = 0; limit_hit = true; continue; }
-      digitalWrite(DIR_PIN[i], step > 0 ? HIGH : LOW);
-      digitalWrite(STEP_PIN[i], HIGH);
-      delayMicroseconds(3);  // DM860-class drivers need >= 2.5 us pulses
-      digitalWrite(STEP_PIN[i], LOW);
-      pos[i] = np;
+      // beyond the soft limit only on the way back in (after homing, the switch sits outside the range)
+      if ((np > cfg_soft_limit && step > 0) || (np < -cfg_soft_limit && step < 0)) {
+        vel[i] = 0; acc[i] = 0; limit_hit = true;
+        continue;
+      }
+      if (triggered(i) && step < 0) {  // a limit switch in normal motion: stop this motor, latch the fault
+        vel[i] = 0; acc[i] = 0; tgt[i] = pos[i]; limit_hit = true; switch_fault = true;
+        continue;
+      }
+      pulse(i, step);
     }
   }
 }
@@ -321,6 +441,12 @@ void setup() {
   }
   pinMode(ENABLE_PIN, OUTPUT);
   set_enabled(false);
+#if P3DOF_SWITCHES
+  for (uint8_t i = 0; i < 3; i++) pinMode(HOME_PIN[i], INPUT_PULLUP);
+#endif
+#if P3DOF_ESTOP_INPUT
+  pinMode(ESTOP_PIN, INPUT_PULLUP);
+#endif
   Serial.begin(115200);
 }
 

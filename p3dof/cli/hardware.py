@@ -24,9 +24,12 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     def _term(signum: int, frame: object) -> None:  # `kill` / a supervisor: shut down like Ctrl-C
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, _term)
-    if hasattr(signal, "SIGHUP"):
-        signal.signal(signal.SIGHUP, _term)
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _term)
+        if hasattr(signal, "SIGHUP"):
+            signal.signal(signal.SIGHUP, _term)
     faults = Faults(
         drop=args.drop,
         corrupt=args.corrupt,
@@ -40,7 +43,16 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
     rig = rig_from_args(args)
     cfg = Device.from_rig(rig, "rig").cfg if rig.path is not None else None  # the rig's steps and speeds
-    emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, log=args.log, config=cfg)
+    from ..driver.emulator import EmulatedDevice
+
+    device = EmulatedDevice(
+        log_path=args.log,
+        config=cfg,
+        switches=_three(args.switch_at, none_ok=True) if args.switch_at else None,
+        start=_three(args.start) if args.start else (0, 0, 0),
+        estop_input=args.estop_input,
+    )
+    emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, device=device)
     emu.start()
     t0 = time.monotonic()
     print(f"p3dof device emulator (protocol v{emu.device.protocol_version}); connect with:", flush=True)
@@ -64,6 +76,22 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _three(text: str, none_ok: bool = False) -> tuple[Any, Any, Any]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise InvalidInputError("--switch-at/--start", text, "needs three comma-separated microstep counts")
+    out: list[int | None] = []
+    for p in parts:
+        if none_ok and p.strip() == "none":
+            out.append(None)
+            continue
+        try:
+            out.append(int(p))
+        except ValueError:
+            raise InvalidInputError("--switch-at/--start", text, f"{p!r} is not a whole number of microsteps") from None
+    return (out[0], out[1], out[2])
+
+
 def _print_status(url: str, rep: Any, as_json: bool) -> None:
     if as_json:
         print(json.dumps(rep.as_dict(), indent=2))
@@ -71,6 +99,8 @@ def _print_status(url: str, rep: Any, as_json: bool) -> None:
     print(f"device {url}: firmware {rep.firmware}, protocol v{rep.protocol}")
     print("  positions [deg]: " + "  ".join(f"{x:+8.3f}" for x in rep.positions_deg or []))
     print(f"  flags: {', '.join(rep.flags or []) or 'none'}")
+    if rep.switches is not None:
+        print(f"  inputs triggered: {', '.join(rep.switches) or 'none'}")
     print(
         f"  setpoints accepted {rep.device_accepted}, rejected {rep.device_rejected}, "
         f"frames lost {rep.device_lost}, CRC errors {rep.device_crc_errors}"
@@ -256,6 +286,14 @@ def add_parsers(sub: Any) -> None:
         metavar="N",
         help="fault injection: drop the TCP client after N frames",
     )
+    p.add_argument(
+        "--switch-at",
+        metavar="A,B,C",
+        help="homing switches: where each trips [microsteps from the zero] ('none': never trips); "
+        "write --switch-at=-210,-210,-210 (with '=': the values start with a minus)",
+    )
+    p.add_argument("--start", metavar="A,B,C", help="where the shafts really are at power-up [microsteps]")
+    p.add_argument("--estop-input", action="store_true", help="the device has a hardware e-stop loop")
     add_rig_arg(p)
     p.set_defaults(func=cmd_emulate)
 

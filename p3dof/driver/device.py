@@ -75,6 +75,7 @@ class DeviceReport:
         flags: Names of the device flags set.
         device_accepted, device_rejected, device_lost, device_crc_errors, device_framing_errors:
             The device's own counters (None before the first STATUS).
+        switches: The inputs that read triggered ("motor1".."motor3", "estop"; devices with switches).
     """
 
     host: DeviceStats
@@ -87,6 +88,7 @@ class DeviceReport:
     device_lost: int | None = None
     device_crc_errors: int | None = None
     device_framing_errors: int | None = None
+    switches: list[str] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Flat plain data (host counters first) for JSON."""
@@ -639,10 +641,36 @@ class Device:
     def disable(self) -> None:
         self.command(P.MsgType.DISABLE)
 
+    @property
+    def has_switches(self) -> bool:
+        """The device homes to switches (HELLO capability)."""
+        return self.hello is not None and bool(self.hello.capabilities & P.Capability.HOME_SWITCHES)
+
     def home(self, wait: bool = True, timeout: float = 10.0) -> bool:
+        """HOME: with homing switches the device seeks each switch (fast, back off, slow), learns where
+        it is and goes to zero; without, it goes to its step 0. True when at zero within ``timeout``.
+
+        Raises:
+            DeviceError: Homing failed: a motor's switch never triggered (the device went limp).
+        """
         self.command(P.MsgType.HOME)
         self._last_sp = np.zeros(3)
-        return self.wait_until_home(timeout) if wait else True
+        if not wait:
+            return True
+        end = time.monotonic() + timeout
+        if self.has_switches:
+            while time.monotonic() < end:
+                s = self.request_status()
+                if s is not None and not s.has(P.Flags.HOMING):
+                    if s.homing_failed:
+                        raise DeviceError(
+                            f"{self.url}: homing failed: motor {s.homing_failed}'s switch never triggered "
+                            "(check its wiring and lever); the drivers are disabled"
+                        )
+                    break
+                time.sleep(0.05)
+        self._last_sp = None  # the device moved by itself: the rate clamp restarts from its report
+        return self.wait_until_home(max(0.0, end - time.monotonic()))
 
     def park(self, timeout: float = 10.0) -> bool:
         """Ease to 0 within the rate limits (PARK command), wait until there."""
@@ -706,6 +734,9 @@ class Device:
             rep.device_crc_errors = s.crc_errors
             rep.device_framing_errors = s.framing_errors
             rep.flags = [f.name or "" for f in P.Flags if s.flags & f]
+            if s.homing_failed:
+                rep.flags.append(f"HOMING_FAILED(motor {s.homing_failed})")
+            rep.switches = [f"motor{n}" for n in (1, 2, 3) if s.switch(n)] + (["estop"] if s.estop_input else [])
             pos = self.positions
             rep.positions_deg = [] if pos is None else [math.degrees(x) for x in pos]
         if self.hello is not None:

@@ -75,13 +75,34 @@ class Faults:
 class EmulatedDevice:
     """The device logic, independent of the transport: ``receive(bytes) -> bytes`` to send back."""
 
+    HOME_SEEK_SPEED = 400  # microsteps/s, as the firmware's config.h
+    HOME_SLOW_SPEED = 100
+    HOME_BACKOFF = 40
+    HOME_MAX_TRAVEL = 1200
+
     def __init__(
         self,
         protocol_version: int = P.PROTOCOL_VERSION,
         log_path: str | Path | None = None,
         config: P.Config | None = None,
+        switches: tuple[int | None, int | None, int | None] | None = None,
+        start: tuple[int, int, int] = (0, 0, 0),
+        estop_input: bool = False,
     ) -> None:
+        """``switches``: per motor, the microstep (from the zero) where its normally-closed homing
+        switch trips (None: a switch that never trips), or None for a device without switches;
+        ``start``: where the shafts really are at power-up, in microsteps from the zero (the device
+        counts from 0 wherever that is); ``estop_input``: the device has a hardware e-stop loop."""
         self.protocol_version = protocol_version
+        self.switches = switches
+        self.start = list(start)
+        self.has_estop_input = estop_input
+        self.estop_loop_open = False
+        self.homing = False
+        self.switch_fault = False
+        self.homing_failed = 0
+        self._home: list[list[float]] = [[0, 0.0, 0.0] for _ in range(3)]  # phase, travel, step accumulator
+        self.home_pulses = [0, 0, 0]
         self.parser = P.Parser()
         self.config = config or P.Config()
         self.configured = False
@@ -142,8 +163,78 @@ class EmulatedDevice:
             self._log = None
 
     # ------------------------------------------------------------------ simulation
+    def real_position(self, n: int) -> int:
+        """Where shaft n (0-based) really is, in microsteps from the zero (the switches see this)."""
+        return self.start[n] + self.positions[n]
+
+    def switch_triggered(self, n: int) -> bool:
+        sw = self.switches
+        return sw is not None and sw[n] is not None and self.real_position(n) <= sw[n]  # type: ignore[operator]
+
+    def open_estop_loop(self, open_: bool = True) -> None:
+        """The hardware e-stop (an open loop latches ESTOP at the next tick)."""
+        self.estop_loop_open = open_
+
+    def _estop_now(self) -> None:
+        self.estop = True
+        self.enabled = False
+        self.homing = False
+        self.target = self.positions  # stop where it is, at once
+        self._bank.velocity[:] = 0.0
+
+    def _step(self, n: int, d: int) -> None:
+        self._bank.steps[n] += d
+        self._bank._pos[n] = self._bank.steps[n] * self.step_angle
+        self._bank.velocity[n] = 0.0
+
+    def _homing_tick(self, dt: float) -> None:
+        done = True
+        assert self.switches is not None
+        for n in range(3):
+            h = self._home[n]
+            if h[0] == 4:
+                continue
+            done = False
+            trig = self.switch_triggered(n)
+            if h[0] == 1 and trig:
+                h[0], h[1] = 2, 0
+                continue
+            if h[0] == 2 and not trig and h[1] >= self.HOME_BACKOFF:
+                h[0], h[1] = 3, 0
+                continue
+            if h[0] == 3 and trig:
+                at = self.switches[n]
+                assert at is not None
+                self.start[n] += self.positions[n] - at  # now the counter is the real position
+                self._bank.steps[n] = at
+                self._bank._pos[n] = at * self.step_angle
+                h[0] = 4
+                continue
+            if h[1] > self.HOME_MAX_TRAVEL:
+                self.homing = False
+                self.homing_failed = n + 1
+                self.enabled = False
+                self.target = self.positions
+                return
+            h[2] += (self.HOME_SLOW_SPEED if h[0] == 3 else self.HOME_SEEK_SPEED) * dt
+            while h[2] >= 1.0:
+                h[2] -= 1.0
+                self._step(n, 1 if h[0] == 2 else -1)
+                self.home_pulses[n] += 1
+                h[1] += 1
+        if done:
+            self.homing = False
+            self.target = [0, 0, 0]
+            self._last_setpoint = time.monotonic()
+
     def tick(self, dt: float) -> None:
         with self._lock:
+            if self.has_estop_input and self.estop_loop_open and not self.estop:
+                self._estop_now()
+            if self.homing:
+                if self.enabled and not self.estop:
+                    self._homing_tick(dt)
+                return
             if (
                 self.enabled
                 and not self.manual
@@ -153,7 +244,13 @@ class EmulatedDevice:
                 self.watchdog = True
                 self.target = [0, 0, 0]
             if self.enabled and not self.estop:
+                before = list(self.positions)
                 self._bank.update([t * self.step_angle for t in self.target], dt)
+                for n in range(3):  # a limit switch in normal motion stops that motor and latches
+                    if self.positions[n] < before[n] and self.switch_triggered(n):
+                        self._step(n, 0)  # stop where the switch opened
+                        self.target[n] = self.positions[n]
+                        self.limit_hit = self.switch_fault = True
             if self.target == [0, 0, 0] and self.positions == [0, 0, 0]:
                 self.homed = True
 
@@ -177,7 +274,9 @@ class EmulatedDevice:
             | (P.Flags.LIMIT_HIT if self.limit_hit else 0)
             | (P.Flags.CONFIGURED if self.configured else 0)
             | (P.Flags.MANUAL if self.manual else 0)
+            | (P.Flags.HOMING if self.homing else 0)
         )
+        inputs = sum(1 << n for n in range(3) if self.switch_triggered(n)) | (8 if self.estop_loop_open else 0)
         return P.Status(
             (self.positions[0], self.positions[1], self.positions[2]),
             (self.target[0], self.target[1], self.target[2]),
@@ -188,7 +287,18 @@ class EmulatedDevice:
             self.accepted,
             self.lost,
             self.last_seq,
+            inputs,
+            self.homing_failed,
         )
+
+    @property
+    def capabilities(self) -> int:
+        c = CAPABILITIES
+        if self.switches is not None:
+            c |= P.Capability.HOME_SWITCHES
+        if self.has_estop_input:
+            c |= P.Capability.ESTOP_INPUT
+        return int(c)
 
     def receive(self, data: bytes) -> bytes:
         out = bytearray()
@@ -221,10 +331,11 @@ class EmulatedDevice:
             if f.type == T.HELLO:
                 return self._frame(
                     T.HELLO_REPLY,
-                    P.HELLO_REPLY.pack(self.protocol_version, *FIRMWARE_VERSION, CAPABILITIES, 3),
+                    P.HELLO_REPLY.pack(self.protocol_version, *FIRMWARE_VERSION, self.capabilities, 3),
                 )
             if f.type == T.STATUS_REQUEST:
-                return self._frame(T.STATUS, self.status().payload())
+                extended = self.switches is not None or self.has_estop_input
+                return self._frame(T.STATUS, self.status().payload(with_inputs=extended))
             if f.type == T.SETPOINT:
                 steps = P.decode_setpoint(f.payload)
                 if self.estop:
@@ -233,6 +344,9 @@ class EmulatedDevice:
                 if not self.enabled:
                     self.rejected += 1
                     return self._nack(f, P.NackReason.NOT_ENABLED)
+                if self.homing or self.switch_fault:  # homing, or a limit switch tripped: re-home first
+                    self.rejected += 1
+                    return self._nack(f, P.NackReason.OUT_OF_LIMITS)
                 lim = self.config.soft_limit_steps
                 if any(abs(s) > lim for s in steps):
                     self.rejected += 1
@@ -269,6 +383,15 @@ class EmulatedDevice:
             if f.type == T.DISABLE:
                 self.enabled = False
                 return self._ack(f)
+            if f.type == T.HOME and self.switches is not None:
+                if self.estop:
+                    return self._nack(f, P.NackReason.ESTOP_ACTIVE)
+                if not self.enabled:
+                    return self._nack(f, P.NackReason.NOT_ENABLED)
+                self._home = [[1, 0.0, 0.0] for _ in range(3)]
+                self.home_pulses = [0, 0, 0]
+                self.homing, self.homing_failed, self.limit_hit, self.switch_fault = True, 0, False, False
+                return self._ack(f)
             if f.type in (T.HOME, T.PARK):
                 if self.estop:
                     return self._nack(f, P.NackReason.ESTOP_ACTIVE)
@@ -276,13 +399,12 @@ class EmulatedDevice:
                 self._last_setpoint = time.monotonic()
                 return self._ack(f)
             if f.type == T.ESTOP:
-                self.estop = True
-                self.enabled = False
-                self.target = self.positions  # stop where it is, at once
-                self._bank.velocity[:] = 0.0
+                self._estop_now()
                 return self._ack(f)
             if f.type == T.RESET_ESTOP:
-                self.estop = False
+                if self.has_estop_input and self.estop_loop_open:
+                    return self._nack(f, P.NackReason.ESTOP_ACTIVE)  # the loop is still open
+                self.estop = self.switch_fault = False
                 return self._ack(f)
             if f.type == T.MANUAL:
                 if len(f.payload) != 1:
@@ -310,6 +432,7 @@ class Emulator:
         log: CSV log of accepted setpoints and positions.
         protocol_version: What HELLO_REPLY reports (a wrong one tests the host's refusal).
         config: The configuration it runs with before the host sends one (e.g. from a rig file).
+        device: An :class:`EmulatedDevice` to run (e.g. one with switches); default a plain one.
     """
 
     def __init__(
@@ -321,12 +444,13 @@ class Emulator:
         protocol_version: int = P.PROTOCOL_VERSION,
         host: str = "127.0.0.1",
         config: P.Config | None = None,
+        device: EmulatedDevice | None = None,
     ) -> None:
         if mode not in ("pty", "tcp"):
             raise ValueError("mode must be 'pty' or 'tcp'")
         self.mode = mode
         self.faults = faults or Faults()
-        self.device = EmulatedDevice(protocol_version, log, config)
+        self.device = device if device is not None else EmulatedDevice(protocol_version, log, config)
         self._rng = random.Random(self.faults.seed)
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []

@@ -66,6 +66,7 @@ class Flags(IntEnum):
     LIMIT_HIT = 0x10
     CONFIGURED = 0x20
     MANUAL = 0x40
+    HOMING = 0x80  # a homing sequence is running
 
 
 class Capability(IntEnum):
@@ -74,6 +75,8 @@ class Capability(IntEnum):
     WATCHDOG = 0x04
     HOMING = 0x08
     RETRANSMIT = 0x10  # a repeated command (same SEQ and TYPE as the last one) is re-answered, not re-run
+    HOME_SWITCHES = 0x20  # HOME seeks a homing switch per motor; switches also stop motion as limit switches
+    ESTOP_INPUT = 0x40  # a hardware e-stop input latches ESTOP in the device itself
 
 
 COMMANDS = frozenset(
@@ -175,6 +178,9 @@ HELLO = struct.Struct("<B")
 HELLO_REPLY = struct.Struct("<B3BHB")  # protocol, fw major/minor/patch, capabilities, n_motors
 CONFIGURE = struct.Struct("<HBhIIH")  # steps/rev, microsteps, soft limit [steps], speed, accel, watchdog [ms]
 STATUS = struct.Struct("<3h3hBHHHIIB")  # positions, targets, flags, crc, framing, rejected, accepted, lost, last seq
+STATUS_INPUTS = struct.Struct(
+    "<BB"
+)  # optional tail: inputs (bit n-1: switch n triggered, bit 3: e-stop), homing failed motor
 ACK = struct.Struct("<BB")
 CONFIG = struct.Struct("<BHBhIIH")  # request SEQ, then the CONFIGURE fields the device is running with
 NACK = struct.Struct("<BBB")
@@ -331,6 +337,14 @@ class HelloReply:
 
 @dataclass(frozen=True)
 class Status:
+    """A STATUS report. ``inputs`` and ``homing_failed`` come in the optional 2-byte tail of devices
+    with switches (30-byte payload); a 28-byte payload has them 0.
+
+    Attributes:
+        inputs: Bit n-1 set: homing/limit switch of motor n triggered (open); bit 3: e-stop input active.
+        homing_failed: 0, or the motor (1..3) whose switch never triggered during the last HOME.
+    """
+
     positions: tuple[int, int, int]
     targets: tuple[int, int, int]
     flags: int
@@ -340,12 +354,22 @@ class Status:
     accepted: int
     lost: int
     last_seq: int
+    inputs: int = 0
+    homing_failed: int = 0
 
     def has(self, flag: Flags) -> bool:
         return bool(self.flags & flag)
 
-    def payload(self) -> bytes:
-        return _pack(
+    def switch(self, motor: int) -> bool:
+        """Whether motor ``motor``'s (1..3) switch reads triggered."""
+        return bool(self.inputs & (1 << (motor - 1)))
+
+    @property
+    def estop_input(self) -> bool:
+        return bool(self.inputs & 0x08)
+
+    def payload(self, with_inputs: bool = False) -> bytes:
+        base = _pack(
             STATUS,
             "STATUS",
             *self.positions,
@@ -358,14 +382,20 @@ class Status:
             self.lost & 0xFFFFFFFF,
             self.last_seq,
         )
+        return base + (_pack(STATUS_INPUTS, "STATUS", self.inputs, self.homing_failed) if with_inputs else b"")
 
-    def encode(self, seq: int) -> bytes:
-        return encode_frame(MsgType.STATUS, seq, self.payload())
+    def encode(self, seq: int, with_inputs: bool = False) -> bytes:
+        return encode_frame(MsgType.STATUS, seq, self.payload(with_inputs))
 
     @classmethod
     def decode(cls, payload: bytes) -> Status:
-        v = _unpack(STATUS, payload, "STATUS")
-        return cls(tuple(v[0:3]), tuple(v[3:6]), *v[6:])
+        if len(payload) == STATUS.size + STATUS_INPUTS.size:
+            v = STATUS.unpack(payload[: STATUS.size])
+            inputs, failed = STATUS_INPUTS.unpack(payload[STATUS.size :])
+        else:
+            v = _unpack(STATUS, payload, "STATUS")
+            inputs, failed = 0, 0
+        return cls((v[0], v[1], v[2]), (v[3], v[4], v[5]), v[6], v[7], v[8], v[9], v[10], v[11], v[12], inputs, failed)
 
 
 def frame_bytes(msg_type: MsgType) -> int:
