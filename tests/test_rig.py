@@ -440,3 +440,24 @@ def test_emulate_cli_with_switches(capsys):
     t.join(timeout=10)
     assert "p3dof device emulator" in capsys.readouterr().out
     assert cli(["emulate", "--switch-at=1,2", "--duration", "0.1"]) == 1
+
+
+def test_demo_follows_the_rig(rig_file, capsys):
+    assert main(["demo", "--rig", str(rig_file), "--duration", "3", "--out", str(rig_file.parent / "d"), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["limit_violations"] == 0
+    assert max(abs(v) for m in s["motors_deg"].values() for v in m.values()) <= 40.0 + 1e-9
+    rows = np.loadtxt(rig_file.parent / "d" / "motors.csv", delimiter=",", skiprows=1)
+    rate = np.abs(np.diff(rows[:, 4:7], axis=0)).max() / 0.01
+    assert rate <= math.radians(120) * (1 + 1e-12)  # the rig's own speed limit
+
+
+def test_device_home_cli_with_switches(capsys):
+    d = EmulatedDevice(switches=(-210, -210, None), start=(20, 20, 20))
+    with Emulator("tcp", device=d) as emu:
+        assert main(["device", "home", emu.url, "--timeout", "20"]) == 4
+        assert "motor 3's switch never triggered" in capsys.readouterr().err
+    d = EmulatedDevice(switches=(-210, -210, -210), start=(20, -20, 0))
+    with Emulator("tcp", device=d) as emu:
+        assert main(["device", "home", emu.url, "--timeout", "20"]) == 0
+        assert "home reached" in capsys.readouterr().out
