@@ -193,26 +193,27 @@ def ranged(lo: float, hi: float, unit: str = "") -> Any:
     return check
 
 
-def port(s: str) -> int:
-    """argparse type: a TCP/UDP port 0..65535."""
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{s!r} is not a port number") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"port {v} not in 0..65535")
-    return v
+def integer(lo: int, hi: int | None = None, what: str = "an integer") -> Any:
+    """argparse type factory: a whole number in [lo, hi] (no upper bound with ``hi=None``)."""
+
+    def check(s: str) -> int:
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{s!r} is not {what}") from None
+        if hi is None and v < lo:
+            raise argparse.ArgumentTypeError(f"{v} must be >= {lo}")
+        if hi is not None and not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} not in {lo}..{hi}")
+        return v
+
+    return check
 
 
-def count(s: str) -> int:
-    """argparse type: an integer >= 0."""
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{s!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{v} must be >= 0")
-    return v
+port = integer(0, 65535, "a port number")
+"""argparse type: a TCP/UDP port 0..65535."""
+count = integer(0)
+"""argparse type: an integer >= 0."""
 
 
 def say(msg: str) -> None:
