@@ -152,6 +152,15 @@ def test_watchdog_on_the_device_eases_home():
         dev.close(park=False)
 
 
+def test_no_watchdog_alarm_while_resting_at_zero():
+    with Emulator("tcp") as emu:
+        dev = Device(emu.url, config=P.Config(watchdog_ms=100))
+        dev.open()
+        time.sleep(0.5)  # enabled, at zero, no setpoints: nothing to ease home
+        assert not dev.request_status().has(P.Flags.WATCHDOG)
+        dev.close(park=False)
+
+
 def test_emulated_device_logic_without_transport():
     d = EmulatedDevice()
     rx = P.Parser()

@@ -299,6 +299,7 @@ def test_jog_holds_in_manual_mode_then_parks(capsys):
         assert held and held[-1][0] - held[0][0] > 0.6  # held in place longer than the 0.5 s watchdog
         assert not any(s[2] for s in seen if s[1])  # ... which manual mode suspended
         assert emu.device.positions == [0, 0, 0] and not emu.device.manual  # leaving parked
+        assert not emu.device.enabled and not emu.device.watchdog  # ... and disabled: no alarm left behind
         assert main(["device", "jog", emu.url, "--motor", "1", "--deg", "60"]) == 1  # refused
         assert main(["device", "jog", emu.url, "--motor", "1", "--deg", "60", "--clamp", "--hold", "0"]) == 0
         assert "clamped to +45" in capsys.readouterr().err

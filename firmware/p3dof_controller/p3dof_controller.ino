@@ -395,7 +395,8 @@ static void motion_tick() {
     return;
   }
 #endif
-  if (enabled && !manual && !watchdog && cfg_watchdog_ms && (uint32_t)(millis() - last_setpoint_ms) > cfg_watchdog_ms) {
+  bool at_rest = !pos[0] && !pos[1] && !pos[2] && !tgt[0] && !tgt[1] && !tgt[2];  // nothing to ease home
+  if (enabled && !manual && !at_rest && !watchdog && cfg_watchdog_ms && (uint32_t)(millis() - last_setpoint_ms) > cfg_watchdog_ms) {
     watchdog = true;  // host silent: ease home at the configured speed and acceleration
     tgt[0] = tgt[1] = tgt[2] = 0;
   }

@@ -176,10 +176,9 @@ def cmd_device(args: argparse.Namespace) -> int:
     finally:
         manual = dev.status is not None and dev.status.has(P.Flags.MANUAL)
         if args.action in ("jog", "level") and manual:
-            with contextlib.suppress(P3dofError):  # leaving manual mode parks
+            with contextlib.suppress(P3dofError):  # leaving manual mode parks, then disables
                 dev.manual(False)
-                dev.park(timeout=args.timeout)
-        dev.close(park=False)
+        dev.close(park=args.action in ("jog", "level"), park_timeout=args.timeout)
     return rc
 
 

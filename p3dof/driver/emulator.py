@@ -235,9 +235,11 @@ class EmulatedDevice:
                 if self.enabled and not self.estop:
                     self._homing_tick(dt)
                 return
+            at_rest = self.target == [0, 0, 0] and self.positions == [0, 0, 0]
             if (
                 self.enabled
                 and not self.manual
+                and not at_rest  # resting at zero there is nothing to ease home: no alarm
                 and not self.watchdog
                 and time.monotonic() - self._last_setpoint > self.config.watchdog_ms / 1000.0
             ):
