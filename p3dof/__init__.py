@@ -24,6 +24,7 @@ from .exceptions import (
 )
 from .geometry import TABLE_I, PlatformGeometry
 from .kinematics import Platform
+from .rig import Rig, RigError
 from .values import BatchIKSolution, FKSolution, IKSolution, Pose, Target, euler_zyx, rotation_zyx
 
 __version__ = "0.1.0"
@@ -49,6 +50,8 @@ __all__ = [
     "ProtocolError",
     "ProtocolMismatchError",
     "QPError",
+    "Rig",
+    "RigError",
     "SolverError",
     "Target",
     "TelemetryError",

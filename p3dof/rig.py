@@ -127,6 +127,9 @@ class Rig:
         probs: list[str] = []
         r = _Reader(data, probs)
         r.sections({"rig", "geometry", "actuators", "link", "park", "cueing", "solver"})
+        # what a physical rig must state (the defaults are the paper's seat, not yours)
+        r.required("geometry", ("R_mm", "r_mm", "l1_mm", "l2_mm", "motor_limit_deg"))
+        r.required("actuators", ("full_steps_per_rev", "microsteps"))
         name = r.string("rig", "name", "Table I (paper)")
         d = PlatformGeometry()
         g: dict[str, Any] = {
@@ -276,6 +279,12 @@ class _Reader:
                 self.probs.append(f"[{k}]: unknown section; sections: {', '.join(sorted(valid))}")
             elif not isinstance(v, dict):
                 self.probs.append(f"{k}: must be a [{k}] table")
+
+    def required(self, sec: str, keys: tuple[str, ...]) -> None:
+        t = self.table(sec)
+        for k in keys:
+            if k not in t:
+                self.probs.append(f"{sec}.{k}: missing (required in [{sec}]: {', '.join(keys)})")
 
     def table(self, sec: str) -> dict[str, Any]:
         t = self.data.get(sec, {})

@@ -67,6 +67,7 @@ def rig_file(tmp_path) -> Path:
 
 
 def test_template_is_valid_and_the_defaults():
+    assert p3dof.Rig is Rig
     r = Rig.from_dict(tomllib.loads(template()))
     assert r.geometry == p3dof.TABLE_I and r.solver == "closed-form" and r.park == p3dof.Target()
     assert r.actuators[0].microsteps == 8 and r.limits.position == pytest.approx(math.radians(45))
@@ -93,6 +94,7 @@ def test_every_problem_is_listed_at_once(tmp_path):
         .replace("watchdog_ms = 400", "watchdog_ms = -1")
         .replace("heave_mm = -5", "heave_mm = -400")  # a park pose out of reach
     )
+    bad = bad.replace("l1_mm = 95\n", "")  # a missing key a physical rig must state
     f = tmp_path / "bad.toml"
     f.write_text(bad + "\n[nonsense]\nx = 1\n")
     with pytest.raises(RigError) as ei:
@@ -100,6 +102,8 @@ def test_every_problem_is_listed_at_once(tmp_path):
     text = "\n".join(ei.value.problems)
     for key in (
         "geometry.R: unknown key",
+        "geometry.l1_mm: missing",
+        "geometry.R_mm: missing",
         "geometry.l2_mm",
         "actuators.microsteps",
         "actuators.motor2.direction",

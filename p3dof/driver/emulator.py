@@ -250,7 +250,10 @@ class EmulatedDevice:
                 self._bank.update([t * self.step_angle for t in self.target], dt)
                 for n in range(3):  # a limit switch in normal motion stops that motor and latches
                     if self.positions[n] < before[n] and self.switch_triggered(n):
-                        self._step(n, 0)  # stop where the switch opened
+                        sw = self.switches[n] if self.switches is not None else None
+                        # stop where the switch opened (a long tick may have carried it further)
+                        if sw is not None:
+                            self._step(n, max(0, sw - self.start[n] - self.positions[n]))
                         self.target[n] = self.positions[n]
                         self.limit_hit = self.switch_fault = True
             if self.target == [0, 0, 0] and self.positions == [0, 0, 0]:
