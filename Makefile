@@ -47,6 +47,7 @@ notebooks: $(STAMP)
 	$(VENV)/bin/jupyter nbconvert --to html --execute --output-dir docs/_build/notebooks notebooks/*.ipynb
 
 bench: $(STAMP)
+	$(VENV)/bin/p3dof bench --out bench-out
 	$(PY) benchmarks/bench_kinematics.py
 	$(PY) benchmarks/bench_models.py
 	$(PY) -m solvers.benchmark

@@ -148,7 +148,7 @@ class Actuators:
         return self.from_steps(self.to_steps(angles))
 
     def soft_limit_steps(self, limit: float) -> int:
-        """The symmetric device soft limit [microsteps] covering |theta| <= ``limit`` [rad] for every
+        """The symmetric device soft limit [microsteps] covering ``|theta| <= limit`` [rad] for every
         motor (the host clamps the exact range; the device limit is the outer fence)."""
         worst = 0.0
         for m in self.motors:

@@ -83,7 +83,7 @@ class CsvStream:
     Args:
         path: Output file; ``.gz`` writes gzip members.
         columns: Header row.
-        comments: Lines written first, each prefixed with ``# ``.
+        comments: Lines written first, each prefixed with "# ".
         flush_interval: Longest time between flushes [s].
 
     Raises:

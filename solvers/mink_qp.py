@@ -48,6 +48,8 @@ def _mink() -> Any:
         warnings.filterwarnings(
             "ignore", message="The default value of raise_error", category=PendingDeprecationWarning
         )
+        # qpsolvers warns on OSQP's "solved inaccurate"; the step's own checks judge the result
+        warnings.filterwarnings("ignore", message="OSQP exited with status", category=UserWarning)
         _FILTERS_SET = True
     return mink
 

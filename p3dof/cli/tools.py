@@ -48,7 +48,36 @@ def cmd_reference_poses(args: argparse.Namespace) -> int:
     return emit(reference.dump(reference.generate()), args.out)
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from ..bench import run_bench, write_plots
+    from ..outputs import check_output_dir
+    from ._common import say
+
+    out = check_output_dir(args.out) if args.out else None
+    report = run_bench(quick=args.quick, progress=None if args.json else (lambda m: say(f"bench: {m}")))
+    files = write_plots(report, out) if out is not None else []
+    if out is not None:
+        (out / "bench.json").write_text(json.dumps(report.as_dict(), indent=2))
+        (out / "bench.md").write_text(report.markdown())
+        files += [out / "bench.json", out / "bench.md"]
+    if args.json:
+        print(json.dumps(report.as_dict(), indent=2))
+    else:
+        m = report.machine
+        print(f"p3dof bench ({'quick' if args.quick else 'full'}), {m['date']}, {m['cpus']} CPUs, Python {m['python']}")
+        print(report.markdown())
+        for f in files:
+            print(f"wrote {f}")
+    return 0
+
+
 def add_parsers(sub: Any) -> None:
+    p = sub.add_parser("bench", help="solver comparison: accuracy, limits, solve/step times, ratios to baselines")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (under a minute on 2 cores)")
+    p.add_argument("--out", metavar="DIR", help="also write bench.json, bench.md and the plots here")
+    p.add_argument("--json", action="store_true", help="print JSON (machine, versions, figures, ratios)")
+    p.set_defaults(func=cmd_bench)
+
     p = sub.add_parser("scene", help="meshcat scene of the reference poses vs p3dof's solution (HTML, PNG)")
     p.add_argument("--out", default="scene-out", metavar="DIR", help="output folder (default scene-out)")
     p.add_argument("--screenshot", action="store_true", help="also render a PNG with headless Chromium")

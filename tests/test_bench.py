@@ -1,0 +1,41 @@
+"""p3dof bench: the report is complete (every backend, every figure, the ratios); no timing is asserted."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from p3dof.bench import bare_inverse, numpy_inverse, run_bench, write_plots
+
+
+def test_baselines_compute_the_closed_form():
+    import numpy as np
+
+    import p3dof
+
+    pl = p3dof.Platform()
+    g = pl.geometry
+    t = p3dof.Target(0.02, math.radians(5), math.radians(-4))
+    ref = pl.inverse(t).motor_angles
+    np.testing.assert_allclose(
+        bare_inverse(g.R, g.r, g.l1, g.l2, t.heave, t.roll, t.pitch, g.home_height), ref, atol=1e-12
+    )
+    b = numpy_inverse(g.R, g.r, g.l1, g.l2, np.array([t.heave]), np.array([t.roll]), np.array([t.pitch]), g.home_height)
+    np.testing.assert_allclose(b[0], ref, atol=1e-12)
+
+
+def test_small_bench_report_is_complete(tmp_path):
+    r = run_bench(quick=True, solvers_=["closed-form", "pinocchio-qp"], n_solve=3, n_step=60, tick_duration=0.5)
+    assert [s.solver for s in r.solvers] == ["closed-form", "pinocchio-qp"]
+    for s in r.solvers:
+        assert s.limit_violations == 0 and s.rate_violations == 0
+        assert s.solve_err_max_deg < 1e-4 and s.closure_max_m < 1e-9
+        assert s.step_100hz_us.median > 0 and s.step_1khz_us.p99 >= s.step_1khz_us.median
+    for key in ("inverse_over_bare_ik", "closed_form_step_over_bare_ik", "pinocchio_qp_step_p99_over_median"):
+        assert r.ratios[key] > 0
+    md = r.markdown()
+    assert "| closed-form |" in md and "| ratio | measured | target |" in md
+    d = json.loads(json.dumps(r.as_dict()))
+    assert d["machine"]["versions"]["numpy"] and d["baselines"]["bare_ik_us"] > 0
+    files = write_plots(r, tmp_path)
+    assert all(f.stat().st_size > 5000 for f in files)
