@@ -148,15 +148,33 @@ class MotorLimits:
         b = [self._bounds_scalar(float(prev[i]), dt, None if vel is None else float(vel[i])) for i in range(len(prev))]
         return np.array([x[0] for x in b]), np.array([x[1] for x in b])
 
+    @staticmethod
+    def _accelerate(x: float, prev: float, v: float, dt: float, a: float) -> float:
+        """Towards ``x`` from ``prev`` moving at ``v``, with |dv| <= a dt, never faster than what can
+        still stop at ``x`` (sqrt(2 a d)), never past ``x``: arrives without ringing."""
+        d = x - prev
+        vb = math.sqrt(2.0 * a * abs(d))  # the speed from which braking at ``a`` stops within d
+        v_new = min(vb, max(-vb, d / dt))  # the speed we would like, braking included
+        v_new = min(v + a * dt, max(v - a * dt, v_new))  # what the acceleration allows
+        y = prev + v_new * dt
+        if (d >= 0.0 and y > x) or (d <= 0.0 and y < x):
+            y = x  # do not overshoot the command
+        return y
+
     def clamp(
         self,
         angles: np.ndarray,
         previous: np.ndarray | None = None,
         dt: float = math.inf,
         velocity: np.ndarray | None = None,
+        braking: bool = False,
     ) -> Clamped:
         """The one clamp: ``angles`` [rad] into the limits, from ``previous`` over ``dt`` [s].
 
+        With an acceleration limit and the previous ``velocity`` [rad/s], the speed changes by at most
+        ``accel * dt`` (strictly, as the solvers need). With ``braking`` (a target-following layer:
+        the pipeline's commands), the move also slows in time to stop at ``angles`` and never passes
+        them, so a fixed target is reached without ringing (the last tick may brake harder).
         Non-finite entries are replaced by ``previous`` (or 0): a failure upstream never reaches a
         motor. The rate bound holds exactly in floating point: ``|out - previous| <= rate * dt``.
         """
@@ -176,10 +194,17 @@ class MotorLimits:
             prev = [float(x) for x in np.asarray(previous, float).reshape(-1)]
             vel = None if velocity is None else [float(x) for x in np.asarray(velocity, float).reshape(-1)]
             s = self.rate * dt
+            braking = braking and self.accel is not None and vel is not None and dt != math.inf
             for i in range(n):
                 x = a[i] if math.isfinite(a[i]) else prev[i]
-                lo, hi = self._bounds_scalar(prev[i], dt, None if vel is None else vel[i])
-                y = min(hi, max(lo, x))
+                if braking:
+                    assert vel is not None and self.accel is not None
+                    lo, hi = self._bounds_scalar(prev[i], dt, None)  # position and rate
+                    y = self._accelerate(x, prev[i], vel[i], dt, self.accel)
+                    y = min(hi, max(lo, y))
+                else:
+                    lo, hi = self._bounds_scalar(prev[i], dt, None if vel is None else vel[i])
+                    y = min(hi, max(lo, x))
                 if dt != math.inf:
                     # exact invariant: step back one ulp where rounding put y beyond prev +- s (a
                     # previous command outside tightened limits is the only case where the position

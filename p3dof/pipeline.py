@@ -37,6 +37,37 @@ from .workspace import WorkspaceLimiter
 
 log = logging.getLogger("p3dof.pipeline")
 
+
+def realtime_priority(cpu: int | None = None) -> list[str]:
+    """Pin this process to one CPU and raise its scheduling priority, as far as the OS allows
+    (``run --realtime``; off by default). Returns what was done, one line each; what the OS refuses
+    is said, never raised (SCHED_FIFO needs root or CAP_SYS_NICE on Linux)."""
+    import os
+
+    done: list[str] = []
+    if hasattr(os, "sched_setaffinity"):
+        cpus = sorted(os.sched_getaffinity(0))
+        want = cpus[-1] if cpu is None else cpu
+        try:
+            os.sched_setaffinity(0, {want})
+            done.append(f"pinned to CPU {want}")
+        except OSError as e:
+            done.append(f"could not pin to CPU {want}: {e.strerror}")
+    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_FIFO"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            done.append("SCHED_FIFO priority 50")
+            return done
+        except OSError as e:
+            done.append(f"no SCHED_FIFO ({e.strerror}; needs root or CAP_SYS_NICE)")
+    try:
+        os.nice(-10)
+        done.append("nice -10")
+    except (OSError, AttributeError) as e:
+        done.append(f"priority unchanged ({getattr(e, 'strerror', e)})")
+    return done
+
+
 __all__ = ["MOTORS_COLUMNS", "GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study"]
 
 # one recorded row per tick, by name: (column, width)
@@ -76,7 +107,7 @@ def command_law(
     """The command sent to the motors: desired angles plus ``k`` times the tracking error (the paper's
     gain), clamped to the limits, to ``rate * dt`` from the previous command [rad] and, with the
     previous command ``velocity`` [rad/s], to the acceleration limit."""
-    return limits.clamp(desired + k * (desired - actual), previous, dt, velocity).angles
+    return limits.clamp(desired + k * (desired - actual), previous, dt, velocity, braking=True).angles
 
 
 def _smoothstep(x: float) -> float:
@@ -100,7 +131,7 @@ class RunSummary:
         solver_failures: Solver steps that failed (the previous angles were held).
         device_lost_at_s: Session time the device was lost for good (the run ended there), or None.
         watchdog_trips, overruns: Telemetry losses; late ticks.
-        latency_ms_p50, latency_ms_p99: Tick latency [ms].
+        latency_ms_p50, latency_ms_p99, latency_ms_max: Tick latency [ms].
         sim_time_s, wall_time_s, real_time_factor: Session time, wall time and their ratio.
         motor_gain_k: The gain k.
         motors_deg: Per motor min/max desired angle [deg].
@@ -126,6 +157,7 @@ class RunSummary:
     overruns: int
     latency_ms_p50: float
     latency_ms_p99: float
+    latency_ms_max: float
     sim_time_s: float
     wall_time_s: float
     real_time_factor: float
@@ -246,7 +278,9 @@ class Pipeline:
         if max_rate is not None:
             lim = lim.with_(rate=max_rate)
         self.limits = lim
-        self.solver = solvers.create(solver, self.platform, limits=lim)
+        # the solver keeps position and rate; the acceleration limit acts on the commands below, where
+        # the target is known to brake towards (a differential step cannot know where motion ends)
+        self.solver = solvers.create(solver, self.platform, limits=lim.with_(accel=None))
         self.solver_name = solver
         self.k = p.motor_gain_k
         self.rate = float(rate)
@@ -482,6 +516,7 @@ class Pipeline:
             overruns=c["overruns"],
             latency_ms_p50=float(np.percentile(lat, 50) * 1e3),
             latency_ms_p99=float(np.percentile(lat, 99) * 1e3),
+            latency_ms_max=float(lat.max() * 1e3),
             sim_time_s=sim_time,
             wall_time_s=wall,
             real_time_factor=sim_time / wall if wall > 0 else math.inf,
@@ -542,8 +577,11 @@ def gain_study(
         prev = np.zeros(3)
         act = np.zeros(3)
         acts = np.empty_like(report.desired)
+        vel = np.zeros(3)
         for i, d in enumerate(report.desired):
-            prev = command_law(d, act, prev, k, limits, dt)
+            cmd = command_law(d, act, prev, k, limits, dt, vel)
+            vel = (cmd - prev) / dt
+            prev = cmd
             act = bank.update(prev, dt)
             acts[i] = act
         out.append(GainPoint(float(k), tracking_rms_deg(report.desired, acts) if len(acts) else 0.0))

@@ -124,9 +124,11 @@ def test_one_limits_configuration_reaches_every_layer():
         def write(self, t, commanded, dt):
             return None
 
-    lim = MotorLimits(math.radians(40), 2.0)
+    lim = MotorLimits(math.radians(40), 2.0, 20.0)
     pipe = Pipeline(open_source("sample"), Probe(), limits=lim)
-    assert pipe.solver.limits is lim and pipe.limits is lim
+    assert pipe.limits is lim
+    # the solver has the same position and rate; acceleration acts on the commands (it needs the target)
+    assert (pipe.solver.limits.position, pipe.solver.limits.rate, pipe.solver.limits.accel) == (lim.position, 2.0, None)
     pipe.run_offline(duration=0.2, progress=False)
     assert seen["limits"] is lim
     from p3dof.driver import DeviceSink
@@ -266,3 +268,23 @@ def test_shipped_description_files_match_the_repository_copies():
     assert URDF_PATH.read_text() == (ROOT / "robot_description" / "p3dof.urdf").read_text() == generate_urdf()
     assert reference.DEFAULT_PATH.read_text() == (ROOT / "robot_description" / "reference_poses.yaml").read_text()
     assert reference.DEFAULT_PATH.is_relative_to(Path(p3dof.__file__).parent)
+
+
+def test_acceleration_limited_commands_reach_a_fixed_target_without_ringing():
+    lim = MotorLimits(math.pi / 4, math.pi, 30.0)
+    prev, vel, dt = np.zeros(3), np.zeros(3), 0.001
+    goal = np.array([0.5, -0.3, 0.0])
+    overshoot = 0.0
+    for k in range(3000):
+        c = lim.clamp(goal, prev, dt, vel, braking=True).angles
+        acc = np.abs((c - prev) / dt - vel) / dt
+        assert np.all(np.abs(c - prev) <= lim.rate * dt)
+        if k > 0:
+            assert np.all(acc <= 30.0 * (1 + 1e-6) + np.abs(vel) / dt * (np.abs(goal - c) < 1e-12))
+        vel = (c - prev) / dt
+        prev = c
+        overshoot = max(overshoot, float(np.max(np.sign(goal) * (prev - goal))))
+        if np.array_equal(prev, goal):
+            break
+    assert np.array_equal(prev, goal), (k, prev)
+    assert overshoot <= 0.0 and k < 600  # ~2 sqrt(d / a) = 0.26 s for the longest move, no ringing

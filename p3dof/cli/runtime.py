@@ -42,7 +42,7 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
     print(f"  limit violations: {s.limit_violations}   rate violations: {s.rate_violations}")
     print(f"  watchdog trips: {s.watchdog_trips}   overruns: {s.overruns}   solver failures: {s.solver_failures}")
     print(
-        f"  loop latency p50 {s.latency_ms_p50:.3f} ms, p99 {s.latency_ms_p99:.3f} ms; "
+        f"  loop latency p50 {s.latency_ms_p50:.3f} ms, p99 {s.latency_ms_p99:.3f} ms, max {s.latency_ms_max:.3f} ms; "
         f"real-time factor {s.real_time_factor:.1f}x ({s.sim_time_s:.2f} s in {s.wall_time_s:.2f} s)"
     )
     if s.tracking_rms_deg is not None:
@@ -73,6 +73,11 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
     from ..viz import write_outputs
 
     out = check_output_dir(args.out) if args.out else None  # before anything runs
+    if getattr(args, "realtime", False):
+        from ..pipeline import realtime_priority
+
+        for line in realtime_priority():
+            say(f"realtime: {line}")
     rig = rig_from_args(args)
     profile = load_profile(args.profile if args.profile else rig.profile_for(source_url))
     source = open_source(source_url)
@@ -221,6 +226,11 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
         default=2.0,
         metavar="S",
         help="soft start: ease from the park pose to the live cue over S seconds on start and resume (default 2)",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pin the control loop to one CPU and raise its priority as far as the OS allows (off by default)",
     )
     add_rig_arg(p)
     p.add_argument(
