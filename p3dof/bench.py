@@ -128,7 +128,7 @@ class BenchReport:
         lines += [
             "",
             f"Baselines (same process): bare-math IK {b.bare_ik_us:.1f} us, `Platform.inverse` {b.inverse_us:.1f} us; "
-            f"numpy batch {b.numpy_batch_us_per_pose * 1e3:.0f} ns/pose, `inverse_batch` "
+            f"numpy batch {b.numpy_batch_us_per_pose * 1e3:.0f} ns/pose, `inverse_batch(knees=False)` "
             f"{b.inverse_batch_us_per_pose * 1e3:.0f} ns/pose; naive mink step "
             + (f"{b.naive_mink_step_us:.0f} us" if b.naive_mink_step_us else "n/a"),
             "",
@@ -414,10 +414,11 @@ def run_bench(
     t = Target(0.02, math.radians(5), math.radians(-4))
     bare = np.median(_time(lambda: bare_inverse(g.R, g.r, g.l1, g.l2, t.heave, t.roll, t.pitch, g.home_height), reps))
     inv = np.median(_time(lambda: platform.inverse(t), reps))
-    nb = 10_000 if quick else 1_000_000
+    nb = 200_000 if quick else 1_000_000  # the target is stated for 10^6 poses
     h, r_, p_ = (rng.uniform(-a, a, nb) for a in (0.06, 0.3, 0.3))
     npb = np.median(_time(lambda: numpy_inverse(g.R, g.r, g.l1, g.l2, h, r_, p_, g.home_height), 5)) / nb
-    ib = np.median(_time(lambda: platform.inverse_batch(h, r_, p_), 5)) / nb
+    # The baseline computes motor angles only; so does inverse_batch(knees=False) (plus reasons, poses).
+    ib = np.median(_time(lambda: platform.inverse_batch(h, r_, p_, knees=False), 5)) / nb
     if "mink" in names:  # the same warning filters as the mink backend (set once)
         from solvers.mink_qp import _mink
 

@@ -74,6 +74,11 @@ class Platform:
         )  # K_n = [v_n]x with v_n = (vx, vy, 0)
         self._Kv2 = self._Kv @ self._Kv
         self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
+        self._cu = list(zip(self._cxy, self._uxy))
+        # Columns (3, 1) for the legs-major batch closed form.
+        self._cx, self._cy = self._c[:, :1].copy(), self._c[:, 1:2].copy()
+        self._ux, self._uy = self._u[:, :1].copy(), self._u[:, 1:2].copy()
+        self._scalar_consts = (float(g.R), float(g.l1), float(g.l1) ** 2, float(g.l2) ** 2, 2.0 * float(g.l1))
 
     def __repr__(self) -> str:
         g = self.geometry
@@ -86,37 +91,38 @@ class Platform:
             return self._solve_unchecked(heave, roll, pitch)
 
     def _plate_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> tuple[np.ndarray, ...]:
-        """Step 1 of the closed form, vectorised: parasitic x, y, yaw and the C_n, (N,) and (N, 3)."""
+        """Step 1 of the closed form, vectorised: parasitic x, y, yaw (N,) and the C_n components,
+        legs-major (3, N) (broadcasting along the long axis is several times faster than along a
+        length-3 one)."""
         heave, roll, pitch = np.broadcast_arrays(
             *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (heave, roll, pitch))
         )
-        cr, sr = np.cos(roll)[:, None], np.sin(roll)[:, None]
-        cp, sp = np.cos(pitch)[:, None], np.sin(pitch)[:, None]
-        cx, cy = self._c[:, 0], self._c[:, 1]
-        ux, uy = self._u[:, 0], self._u[:, 1]
-        # q_n = Ry(pitch) Rx(roll) c_n, each (N, 3 legs)
-        qx = cx * cp + cy * sr * sp
+        cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+        cx, cy, ux, uy = self._cx, self._cy, self._ux, self._uy  # (3, 1)
+        # q_n = Ry(pitch) Rx(roll) c_n, each (3 legs, N)
+        srsp, srcp = sr * sp, sr * cp
+        qx = cx * cp + cy * srsp
         qy = cy * cr
-        qz = -cx * sp + cy * sr * cp
-        alpha = ux * qx + uy * qy  # radial part
-        beta = -uy * qx + ux * qy  # tangential part
-        yaw = np.arctan2(-beta.sum(axis=1), alpha.sum(axis=1))
-        cyw, syw = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        qz = cy * srcp - cx * sp
+        alpha = (ux * qx + uy * qy).sum(axis=0)  # radial parts
+        beta = (ux * qy - uy * qx).sum(axis=0)  # tangential parts
+        yaw = np.arctan2(-beta, alpha)
+        cyw, syw = np.cos(yaw), np.sin(yaw)
         Qx = cyw * qx - syw * qy
         Qy = syw * qx + cyw * qy
-        t = -uy * Qx + ux * Qy  # v_n . Q_n with v_n = (-uy, ux)
-        x = -(2.0 / 3.0) * (-uy * t).sum(axis=1)
-        y = -(2.0 / 3.0) * (ux * t).sum(axis=1)
+        t = ux * Qy - uy * Qx  # v_n . Q_n with v_n = (-uy, ux)
+        x = (2.0 / 3.0) * (uy * t).sum(axis=0)
+        y = -(2.0 / 3.0) * (ux * t).sum(axis=0)
         z = heave + self.home_height
-        return x, y, z, yaw, x[:, None] + Qx, y[:, None] + Qy, z[:, None] + qz
+        return x, y, z, yaw, x + Qx, y + Qy, z + qz
 
     def _legs_batch(
         self, Cx: np.ndarray, Cy: np.ndarray, Cz: np.ndarray, branches: int = 2
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Step 2, vectorised: reach ratio (N, 3) and motor angles (branches, N, 3), unwrapped;
-        branch 0 is the home branch."""
+        """Step 2, vectorised over legs-major (3, N) C_n components: reach ratio (3, N) and motor
+        angles (branches, 3, N), unwrapped; branch 0 is the home branch."""
         g = self.geometry
-        din = g.R - (self._u[:, 0] * Cx + self._u[:, 1] * Cy)  # inward distance from A_n
+        din = g.R - (self._ux * Cx + self._uy * Cy)  # inward distance from A_n
         D = np.hypot(din, Cz)
         ratio = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1 * D)
         gamma = np.arctan2(Cz, din)
@@ -134,10 +140,10 @@ class Platform:
             "y": y,
             "z": z,
             "yaw": yaw,
-            "C": np.stack([Cx, Cy, Cz], axis=-1),  # (N, 3, 3)
-            "ratio": ratio,
-            "t1": _wrap(t1),
-            "t2": _wrap(elev - t1),
+            "C": np.stack([Cx.T, Cy.T, Cz.T], axis=-1),  # (N, 3, 3)
+            "ratio": ratio.T,
+            "t1": _wrap(t1).transpose(0, 2, 1),
+            "t2": _wrap(elev - t1).transpose(0, 2, 1),
         }
 
     # --------------------------------------------------------------------------- inverse
@@ -178,28 +184,26 @@ class Platform:
         return _finite_vec("previous", previous), None
 
     def _solve_scalar(self, heave: float, roll: float, pitch: float) -> tuple[Any, ...]:
-        """The closed form of :meth:`_solve` for one pose in plain floats (~5x faster than numpy
-        for a single pose; same operations, so the same results to rounding)."""
-        g = self.geometry
+        """The closed form of :meth:`_solve` for one pose in plain floats (a single pose is
+        several times faster without numpy; same operations, so the same results to rounding).
+
+        Returns x, y, z, yaw, C (3 tuples), ratio (3), and per leg the two branches
+        ``(t1_home, t1_alt, t2_home, t2_alt)`` (3 tuples)."""
+        R, l1, l1sq, l2sq, twol1 = self._scalar_consts
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         q = []
         sa = sb = 0.0
-        for n in range(3):
-            cx, cy = self._cxy[n]
-            ux, uy = self._uxy[n]
+        for (cx, cy), (ux, uy) in self._cu:
             qx = cx * cp + cy * sr * sp
             qy = cy * cr
-            qz = -cx * sp + cy * sr * cp
             sa += ux * qx + uy * qy
             sb += -uy * qx + ux * qy
-            q.append((qx, qy, qz))
+            q.append((qx, qy, -cx * sp + cy * sr * cp))
         yaw = math.atan2(-sb, sa)
         cyw, syw = math.cos(yaw), math.sin(yaw)
         Q = []
         x = y = 0.0
-        for n in range(3):
-            qx, qy, qz = q[n]
-            ux, uy = self._uxy[n]
+        for (qx, qy, qz), (ux, uy) in zip(q, self._uxy):
             Qx, Qy = cyw * qx - syw * qy, syw * qx + cyw * qy
             t = -uy * Qx + ux * Qy
             x += -uy * t
@@ -208,27 +212,24 @@ class Platform:
         x *= -2.0 / 3.0
         y *= -2.0 / 3.0
         z = heave + self.home_height
-        C: list[tuple[float, float, float]] = []
-        ratio: list[float] = []
-        t1: tuple[list[float], list[float]] = ([], [])
-        t2: tuple[list[float], list[float]] = ([], [])
-        for n in range(3):
-            Qx, Qy, qz = Q[n]
-            ux, uy = self._uxy[n]
+        C = []
+        ratio = []
+        legs = []
+        wrap = _wrap_scalar
+        for (Qx, Qy, qz), (ux, uy) in zip(Q, self._uxy):
             Cx, Cy, Cz = x + Qx, y + Qy, z + qz
             C.append((Cx, Cy, Cz))
-            din = g.R - (ux * Cx + uy * Cy)
+            din = R - (ux * Cx + uy * Cy)
             D = math.hypot(din, Cz)
-            K = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1)
-            rt = K / D
+            rt = (D * D + l1sq - l2sq) / twol1 / D
             ratio.append(rt)
             gamma = math.atan2(Cz, din)
             ac = math.acos(max(-1.0, min(1.0, rt)))
-            for b, a1 in enumerate((gamma - ac, gamma + ac)):
-                elev = math.atan2(Cz - g.l1 * math.sin(a1), din - g.l1 * math.cos(a1))
-                t2[b].append(_wrap_scalar(elev - a1))
-                t1[b].append(_wrap_scalar(a1))
-        return x, y, z, yaw, C, ratio, np.array(t1), np.array(t2)
+            a1, a2 = gamma - ac, gamma + ac
+            e1 = math.atan2(Cz - l1 * math.sin(a1), din - l1 * math.cos(a1))
+            e2 = math.atan2(Cz - l1 * math.sin(a2), din - l1 * math.cos(a2))
+            legs.append((wrap(a1), wrap(a2), wrap(e1 - a1), wrap(e2 - a2)))
+        return x, y, z, yaw, C, ratio, legs
 
     def _inverse_exact(
         self,
@@ -238,29 +239,33 @@ class Platform:
         requested: Target,
         saturated: bool = False,
     ) -> IKSolution:
-        x, y, z, yaw, C, ratio, t1, t2 = self._solve_scalar(target.heave, target.roll, target.pitch)
+        x, y, z, yaw, C, ratio, legs = self._solve_scalar(target.heave, target.roll, target.pitch)
         for n in range(3):
             if not abs(ratio[n]) <= 1.0:
                 raise UnreachableError(n + 1, "rod", float(abs(ratio[n])), 1.0, target)
-        if prev_t1 is None:
-            choice = np.zeros(3, dtype=int)
-        else:
-            d = _wrap(t1 - prev_t1[None]) ** 2
-            if prev_t2 is not None:
-                d = d + _wrap(t2 - prev_t2[None]) ** 2
-            choice = np.argmin(d, axis=0)
-        idx = np.arange(3)
-        m = t1[choice, idx]
-        k = t2[choice, idx]
+        wrap = _wrap_scalar
+        p1 = None if prev_t1 is None else prev_t1.tolist()
+        p2 = None if prev_t2 is None else prev_t2.tolist()
         lim = self.geometry.motor_limit
-        for n in range(3):
-            if abs(m[n]) > lim + LIMIT_TOLERANCE:
-                raise UnreachableError(n + 1, "motor_limit", float(m[n]), lim, target)
-        m = np.clip(m, -lim, lim)  # rounding within LIMIT_TOLERANCE never leaves the limit
+        m = [0.0, 0.0, 0.0]
+        k = [0.0, 0.0, 0.0]
+        for n, (a1, a2, k1, k2) in enumerate(legs):
+            alt = False
+            if p1 is not None:
+                d1 = wrap(a1 - p1[n]) ** 2
+                d2 = wrap(a2 - p1[n]) ** 2
+                if p2 is not None:
+                    d1 += wrap(k1 - p2[n]) ** 2
+                    d2 += wrap(k2 - p2[n]) ** 2
+                alt = d2 < d1  # ties keep the home branch
+            mn, k[n] = (a2, k2) if alt else (a1, k1)
+            if abs(mn) > lim + LIMIT_TOLERANCE:
+                raise UnreachableError(n + 1, "motor_limit", float(mn), lim, target)
+            m[n] = -lim if mn < -lim else (lim if mn > lim else mn)  # rounding within LIMIT_TOLERANCE
         pose = Pose(x=x, y=y, z=z, roll=target.roll, pitch=target.pitch, yaw=yaw, heave=target.heave)
         b = ["home" if 0.0 < kk < math.pi else "alt" for kk in k]
         branches = (b[0], b[1], b[2])
-        return IKSolution(m, k.copy(), pose, np.array(C), branches, target, requested, saturated)
+        return IKSolution(np.array(m), np.array(k), pose, np.array(C), branches, target, requested, saturated)
 
     def _reachable(self, target: Target, prev_t1: np.ndarray | None, prev_t2: np.ndarray | None) -> bool:
         try:
@@ -334,51 +339,60 @@ class Platform:
             _, _, _, _, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
             ratio, t1, _ = self._legs_batch(Cx, Cy, Cz, branches=1)
             ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1[0])) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
-        return np.asarray(ok.all(axis=1))
+        return np.asarray(ok[0] & ok[1] & ok[2])
 
     # --------------------------------------------------------------------- batch inverse
-    def inverse_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> BatchIKSolution:
+    def inverse_batch(
+        self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike, *, knees: bool = True
+    ) -> BatchIKSolution:
         """Vectorised closed-form IK over N poses (home branch), no exception per pose.
 
         Args:
             heave: (N,) [m]; roll, pitch: (N,) [rad] (scalars broadcast).
+            knees: Also compute the knee angles (about 30 % of the time); False leaves
+                ``knee_angles`` None, for sweeps that need motor angles and reachability only.
 
         Returns:
             A :class:`BatchIKSolution`; non-finite inputs are marked unreachable with reason
             ``"nonfinite"``.
         """
-        s = self._solve(heave, roll, pitch)
-        lim = self.geometry.motor_limit
-        t1 = s["t1"][0]
-        t2 = s["t2"][0]
-        N = t1.shape[0]
+        g = self.geometry
+        lim = g.motor_limit
         with np.errstate(invalid="ignore"):
-            rod_bad = ~(np.abs(s["ratio"]) <= 1.0)
+            # Only the home branch is returned, so only it is computed.
+            x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
+            ratio, t1b, din = self._legs_batch(Cx, Cy, Cz, branches=1)
+            a1 = t1b[0]
+            t2 = _wrap(np.arctan2(Cz - g.l1 * np.sin(a1), din - g.l1 * np.cos(a1)) - a1) if knees else None
+            t1 = _wrap(a1)
+            rod_bad = ~(np.abs(ratio) <= 1.0)
             lim_bad = ~rod_bad & ~(np.abs(t1) <= lim + LIMIT_TOLERANCE)
-        t1 = np.clip(t1, -lim, lim)
-        inputs = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float)) for v in (heave, roll, pitch))), 1)
-        nonfinite = ~np.isfinite(inputs).all(axis=1)
+        N = t1.shape[1]
+        rod_any = rod_bad[0] | rod_bad[1] | rod_bad[2]
+        lim_any = lim_bad[0] | lim_bad[1] | lim_bad[2]
+        nonfinite = ~(np.isfinite(x) & np.isfinite(z))  # a non-finite input reaches x (angles) or z (heave)
+        notok = rod_any | lim_any | nonfinite
         reason = np.full(N, "", dtype="<U11")
         leg = np.zeros(N, dtype=int)
-        # Report the first failing leg; rod failures take precedence over limit failures.
-        for bad, name in ((lim_bad, "motor_limit"), (rod_bad, "rod")):
-            anyb = bad.any(axis=1)
-            reason[anyb] = name
-            leg[anyb] = np.argmax(bad, axis=1)[anyb] + 1
-        reason[nonfinite] = "nonfinite"
-        leg[nonfinite] = 0
-        ok = reason == ""
-        t1 = np.where(ok[:, None], t1, np.nan)
-        t2 = np.where(ok[:, None], t2, np.nan)
-        nan = np.where(ok, 0.0, np.nan)
+        np.clip(t1, -lim, lim, out=t1)
+        if notok.any():
+            # Report the first failing leg; rod failures take precedence over limit failures.
+            for bad, anyb, name in ((lim_bad, lim_any, "motor_limit"), (rod_bad, rod_any, "rod")):
+                reason[anyb] = name
+                np.copyto(leg, np.where(bad[0], 1, np.where(bad[1], 2, 3)), where=anyb)
+            reason[nonfinite] = "nonfinite"
+            leg[nonfinite] = 0
+            for arr in (t1, t2, x, y, z, yaw):
+                if arr is not None:
+                    np.copyto(arr, np.nan, where=notok)
         return BatchIKSolution(
-            motor_angles=t1,
-            knee_angles=t2,
-            x=s["x"] + nan,
-            y=s["y"] + nan,
-            z=s["z"] + nan,
-            yaw=s["yaw"] + nan,
-            reachable=ok,
+            motor_angles=np.ascontiguousarray(t1.T),
+            knee_angles=None if t2 is None else np.ascontiguousarray(t2.T),
+            x=x,
+            y=y,
+            z=z,
+            yaw=yaw,
+            reachable=~notok,
             reason=reason,
             leg=leg,
         )

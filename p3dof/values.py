@@ -207,15 +207,15 @@ class BatchIKSolution:
 
     Attributes:
         motor_angles: (N, 3) [rad].
-        knee_angles: (N, 3) [rad].
+        knee_angles: (N, 3) [rad]; None if ``inverse_batch(..., knees=False)`` skipped them.
         x, y, z, yaw: (N,) parasitic motion and height [m, rad].
         reachable: (N,) bool.
-        reason: (N,) str: ``""`` if reachable, else ``"rod"`` or ``"motor_limit"``.
+        reason: (N,) str: ``""`` if reachable, else ``"rod"``, ``"motor_limit"`` or ``"nonfinite"``.
         leg: (N,) int: first failing leg (1..3), 0 if reachable.
     """
 
     motor_angles: np.ndarray
-    knee_angles: np.ndarray
+    knee_angles: np.ndarray | None
     x: np.ndarray
     y: np.ndarray
     z: np.ndarray

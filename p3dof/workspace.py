@@ -81,7 +81,7 @@ def tilt_grid(
     p = platform or Platform()
     a = np.linspace(-max_angle, max_angle, n)
     R, Pt = np.meshgrid(a, a)
-    b = p.inverse_batch(np.full(R.size, heave), R.ravel(), Pt.ravel())
+    b = p.inverse_batch(np.full(R.size, heave), R.ravel(), Pt.ravel(), knees=False)
     reach = b.reachable.reshape(n, n)
     use = np.full(R.size, np.nan)
     use[b.reachable] = np.abs(b.motor_angles[b.reachable]).max(axis=1)
@@ -185,8 +185,8 @@ def jacobian_grid(
     for j in range(3):
         d = np.zeros(3)
         d[j] = eps
-        plus = p.inverse_batch(*(base + d).T).motor_angles
-        minus = p.inverse_batch(*(base - d).T).motor_angles
+        plus = p.inverse_batch(*(base + d).T, knees=False).motor_angles
+        minus = p.inverse_batch(*(base - d).T, knees=False).motor_angles
         J[:, :, j] = (plus - minus) / (2 * eps)
     ok = np.isfinite(J).all(axis=(1, 2))
     cond = np.full(R.size, np.nan)

@@ -220,20 +220,25 @@ def test_batch_matches_scalar(ts):
     platform = p3dof.Platform()
     b = platform.inverse_batch([t.heave for t in ts], [t.roll for t in ts], [t.pitch for t in ts])
     assert b.motor_angles.shape == (len(ts), 3) and len(b) == len(ts)
+    lean = platform.inverse_batch([t.heave for t in ts], [t.roll for t in ts], [t.pitch for t in ts], knees=False)
+    assert lean.knee_angles is None
+    np.testing.assert_array_equal(lean.motor_angles, b.motor_angles)
+    assert lean.reason.tolist() == b.reason.tolist() and lean.leg.tolist() == b.leg.tolist()
+    np.testing.assert_array_equal(lean.yaw, b.yaw)
     for i, t in enumerate(ts):
         try:
             sol = platform.inverse(t)
         except UnreachableError as e:
             assert not b.reachable[i]
-            assert b.reason[i] in ("rod", "motor_limit")
-            assert np.isnan(b.motor_angles[i]).all()
-            if e.reason == "rod":
-                assert b.reason[i] == "rod"
+            assert b.reason[i] == e.reason and b.leg[i] == e.leg  # the same first failing leg
+            assert np.isnan(b.motor_angles[i]).all() and np.isnan(b.knee_angles[i]).all()
+            assert np.isnan([b.x[i], b.y[i], b.z[i], b.yaw[i]]).all()
             continue
         assert b.reachable[i] and b.reason[i] == "" and b.leg[i] == 0
         np.testing.assert_allclose(b.motor_angles[i], sol.motor_angles, atol=1e-14)
         np.testing.assert_allclose(b.knee_angles[i], sol.knee_angles, atol=1e-14)
         assert b.yaw[i] == pytest.approx(sol.pose.yaw, abs=1e-15)
+        assert (b.x[i], b.y[i], b.z[i]) == pytest.approx((sol.pose.x, sol.pose.y, sol.pose.z), abs=1e-15)
 
 
 def test_batch_non_finite_rows_flagged(platform):

@@ -51,7 +51,7 @@ def cueing_demand(rig: Rig, duration: float = 50.0) -> tuple[np.ndarray, np.ndar
         for s in src.poll(k * dt):
             targets.append(lim(cue.update(s, dt))[0].as_array())
     t = np.array(targets)
-    b = platform.inverse_batch(t[:, 0], t[:, 1], t[:, 2])
+    b = platform.inverse_batch(t[:, 0], t[:, 1], t[:, 2], knees=False)
     m = np.where(b.reachable[:, None], b.motor_angles, np.nan)
     v = np.abs(np.diff(m, axis=0)) / dt
     return np.nanmax(v, axis=0), np.nanpercentile(v, 99, axis=0)
