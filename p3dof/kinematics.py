@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .exceptions import AssemblyError, UnreachableError
+from .exceptions import AssemblyError, InvalidInputError, UnreachableError
 from .geometry import TABLE_I, PlatformGeometry
 from .values import BatchIKSolution, FKSolution, IKSolution, Pose, Target, euler_zyx
 from .values import finite_vector as _finite_vec
@@ -87,16 +87,21 @@ class Platform:
     # ------------------------------------------------------------------ closed form core
     def _solve(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> dict[str, np.ndarray]:
         """Vectorised closed form; returns a dict of arrays for N poses, both branches."""
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):
             return self._solve_unchecked(heave, roll, pitch)
 
     def _plate_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> tuple[np.ndarray, ...]:
         """Step 1 of the closed form, vectorised: parasitic x, y, yaw (N,) and the C_n components,
         legs-major (3, N) (broadcasting along the long axis is several times faster than along a
         length-3 one)."""
-        heave, roll, pitch = np.broadcast_arrays(
-            *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (heave, roll, pitch))
-        )
+        try:
+            heave, roll, pitch = np.broadcast_arrays(
+                *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (heave, roll, pitch))
+            )
+        except ValueError as e:  # lengths that do not broadcast, or values that are not numbers
+            raise InvalidInputError("heave, roll, pitch", "...", f"cannot be read as N poses ({e})") from None
+        if heave.ndim != 1:
+            raise InvalidInputError("heave, roll, pitch", heave.shape, "must be scalars or 1-D arrays of poses")
         cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
         cx, cy, ux, uy = self._cx, self._cy, self._ux, self._uy  # (3, 1)
         # q_n = Ry(pitch) Rx(roll) c_n, each (3 legs, N)
@@ -335,7 +340,7 @@ class Platform:
         A lean form of :meth:`inverse_batch` for searches (the soft workspace limit): the same
         closed form, without knee angles, poses or reasons.
         """
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):
             _, _, _, _, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
             ratio, t1, _ = self._legs_batch(Cx, Cy, Cz, branches=1)
             ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1[0])) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
@@ -358,7 +363,7 @@ class Platform:
         """
         g = self.geometry
         lim = g.motor_limit
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):
             # Only the home branch is returned, so only it is computed.
             x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
             ratio, t1b, din = self._legs_batch(Cx, Cy, Cz, branches=1)

@@ -280,3 +280,23 @@ def test_lean_reachable_matches_batch(ts):
     platform = p3dof.Platform()
     h, r, p = ([getattr(t, k) for t in ts] for k in ("heave", "roll", "pitch"))
     np.testing.assert_array_equal(platform.reachable(h, r, p), platform.inverse_batch(h, r, p).reachable)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [(np.zeros((3, 3)), 0.0, 0.0), ([0.0, 0.0], [0.0, 0.0, 0.0], 0.0), (["a"], 0.0, 0.0)],
+    ids=["2-D", "lengths", "text"],
+)
+def test_batch_bad_shapes_are_named(platform, args):
+    with pytest.raises(p3dof.InvalidInputError, match="heave, roll, pitch"):
+        platform.inverse_batch(*args)
+    with pytest.raises(p3dof.InvalidInputError, match="heave, roll, pitch"):
+        platform.reachable(*args)
+
+
+def test_batch_edge_inputs(platform, recwarn):
+    assert len(platform.inverse_batch([], [], [])) == 0
+    b = platform.inverse_batch([1e308, -np.inf, np.nan, 0.0], [0.0, 1e300, 0.0, 0.0], 0.0)
+    assert b.reason.tolist() == ["rod", "nonfinite", "nonfinite", ""]
+    assert b.leg.tolist()[1:] == [0, 0, 0]
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]  # no numpy noise
