@@ -106,6 +106,7 @@ class BenchReport:
         for s in d["solvers"]:
             s.pop("step_times_100hz_us", None)
             s.pop("track_err_deg", None)
+        d["targets"] = {k: _TARGETS[k] for k in self.ratios if k in _TARGETS}  # e.g. "<= 5"
         return d
 
     def markdown(self) -> str:

@@ -37,5 +37,6 @@ def test_small_bench_report_is_complete(tmp_path):
     assert "| closed-form |" in md and "| ratio | measured | target |" in md
     d = json.loads(json.dumps(r.as_dict()))
     assert d["machine"]["versions"]["numpy"] and d["baselines"]["bare_ik_us"] > 0
+    assert d["targets"]["closed_form_step_over_bare_ik"] == "<= 5" and set(d["targets"]) <= set(d["ratios"])
     files = write_plots(r, tmp_path)
     assert all(f.stat().st_size > 5000 for f in files)
