@@ -226,3 +226,14 @@ def test_cli_emulator_device_commands_and_run(tmp_path):
         emu.wait(timeout=10)
     rows = log.read_text().splitlines()
     assert len(rows) > 250, len(rows)
+
+
+def test_request_status_answers_this_request_not_an_earlier_periodic_one():
+    # Periodic STATUS_REQUESTs every millisecond: a reply to one of them is usually on its way when
+    # request_status() asks; the status it returns must still count every setpoint written before.
+    with Emulator("tcp") as emu, Device(emu.url, status_interval=0.001) as dev:
+        for k in range(30):
+            dev.send_setpoint(np.radians([0.5 * (k % 5), 0.0, 0.0]))
+            assert dev.flush()
+            s = dev.request_status()
+            assert s is not None and s.accepted == dev.stats.setpoints_sent, k

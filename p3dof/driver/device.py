@@ -206,6 +206,11 @@ class Device:
         self._answers: dict[int, P.Frame] = {}
         self._hello_event = threading.Event()
         self._status_event = threading.Event()
+        # STATUS_REQUEST frames written and STATUS frames received: the link keeps order and each
+        # request gets one reply, so a reply that answers ours is the n-th one (request_status).
+        self._status_cv = threading.Condition()
+        self._status_asked = 0
+        self._status_got = 0
         self._last_rx = 0.0  # monotonic time of the last *valid* frame
         self._down_since: float | None = None  # link down since (monotonic), None while connected
         self._last_cmd_seq: int | None = None
@@ -371,22 +376,24 @@ class Device:
             port = self._port
             if port is None:
                 raise DeviceError(f"{self.url}: not connected")
-            frames = []
+            frames: list[tuple[int, bytes]] = []
             if seq is None:
                 self._seq = (self._seq + 1) & 0xFF
                 if msg_type in P.COMMANDS and self._seq == self._last_cmd_seq:
-                    frames.append(P.encode_frame(P.MsgType.STATUS_REQUEST, self._seq))
+                    frames.append((P.MsgType.STATUS_REQUEST, P.encode_frame(P.MsgType.STATUS_REQUEST, self._seq)))
                     self._seq = (self._seq + 1) & 0xFF
                 seq = self._seq
                 if msg_type in P.COMMANDS:
                     self._last_cmd_seq = seq
             if waiter is not None:  # registered before the frame leaves, so the answer cannot race it
                 self._pending[seq] = waiter
-            frames.append(P.encode_frame(msg_type, seq, payload))
+            frames.append((msg_type, P.encode_frame(msg_type, seq, payload)))
             try:
-                for fr in frames:
+                for kind, fr in frames:
                     port.write(fr)
                     self.stats.frames_sent += 1
+                    if kind == P.MsgType.STATUS_REQUEST:
+                        self._status_asked += 1
             except Exception as e:  # serial.SerialException, OSError
                 self.stats.write_errors += 1
                 raise DeviceError(f"{self.url}: write failed: {e}") from None
@@ -473,6 +480,9 @@ class Device:
         try:
             if f.type == T.STATUS:
                 self.status = P.Status.decode(f.payload)
+                with self._status_cv:
+                    self._status_got = min(self._status_got + 1, self._status_asked)
+                    self._status_cv.notify_all()
                 self._status_event.set()
             elif f.type == T.HELLO_REPLY:
                 self.hello = P.HelloReply.decode(f.payload)
@@ -690,9 +700,13 @@ class Device:
         return False
 
     def request_status(self, timeout: float = 1.0) -> P.Status | None:
-        self._status_event.clear()
+        """Ask for a STATUS and wait for the answer to this request (not a reply to an earlier,
+        periodic one still on its way), up to ``timeout`` [s]; the latest status (or None)."""
         self._send(P.MsgType.STATUS_REQUEST)
-        self._status_event.wait(timeout)
+        with self._status_cv:
+            want = self._status_asked  # every request written so far, this one included
+            if not self._status_cv.wait_for(lambda: self._status_got >= want, timeout):
+                self._status_got = self._status_asked  # a request or reply was lost: count afresh
         return self.status
 
     @property
