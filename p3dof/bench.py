@@ -100,6 +100,9 @@ class BenchReport:
     solvers: list[SolverRun]
     pipeline_tick_us: dict[str, float]
     ratios: dict[str, float]
+    realtime_1khz: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Per backend, a 1 kHz real-time replay of the sample: ``duration_s``, ``ticks``,
+    ``latency_ms_p50``/``p99``/``max`` and ``overruns`` (late ticks)."""
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -138,6 +141,17 @@ class BenchReport:
         ]
         for name, (val, target) in _ratio_table(self.ratios).items():
             lines.append(f"| {name} | {val:.2f} | {target} |")
+        if self.realtime_1khz:
+            lines += [
+                "",
+                "| 1 kHz real-time replay | ticks (incl. parking) | latency p50 / p99 / max [ms] | overruns |",
+                "|---|---|---|---|",
+            ]
+            for name, r in self.realtime_1khz.items():
+                lines.append(
+                    f"| {name} | {r['ticks']:.0f} | {r['latency_ms_p50']:.2f} / {r['latency_ms_p99']:.2f} / "
+                    f"{r['latency_ms_max']:.2f} | {r['overruns']:.0f} |"
+                )
         return "\n".join(lines) + "\n"
 
 
@@ -370,6 +384,24 @@ def _pipeline_tick_us(solver: str, duration: float) -> float:
     return rep.summary.latency_ms_p50 * 1e3
 
 
+def _realtime_1khz(solver: str, duration: float) -> dict[str, float]:
+    """The sample replayed on the wall clock at 1 kHz (no device): what ``p3dof run --rate 1000``
+    reports in its summary."""
+    from .pipeline import Pipeline
+    from .telemetry import open_source
+
+    rep = Pipeline(open_source("sample"), solver=solver, rate=1000.0, record=False).run_realtime(duration=duration)
+    s = rep.summary
+    return {
+        "duration_s": duration,
+        "ticks": float(s.samples),
+        "latency_ms_p50": s.latency_ms_p50,
+        "latency_ms_p99": s.latency_ms_p99,
+        "latency_ms_max": s.latency_ms_max,
+        "overruns": float(s.overruns),
+    }
+
+
 def machine_info() -> dict[str, Any]:
     import importlib.metadata as md
     import os
@@ -398,6 +430,7 @@ def run_bench(
     n_step: int | None = None,
     tick_duration: float | None = None,
     progress: Callable[[str], None] | None = None,
+    realtime_duration: float | None = None,
 ) -> BenchReport:
     """Run the comparison (``quick``: fewer repetitions, under a minute on 2 cores)."""
     from .solving import load_solvers
@@ -436,6 +469,12 @@ def run_bench(
         runs.append(_run_solver(name, platform, n_solve, n_step, rng))
     say("pipeline ticks")
     ticks = {n: _pipeline_tick_us(n, tick_duration) for n in ("closed-form", "pinocchio-qp") if n in names}
+    rt_duration = realtime_duration if realtime_duration is not None else (1.0 if quick else 5.0)
+    realtime: dict[str, dict[str, float]] = {}
+    if rt_duration > 0:
+        for n in names:
+            say(f"1 kHz real-time replay, {n}")
+            realtime[n] = _realtime_1khz(n, rt_duration)
     by = {s.solver: s for s in runs}
     ratios: dict[str, float] = {
         "inverse_over_bare_ik": float(inv / bare),
@@ -461,6 +500,7 @@ def run_bench(
         solvers=runs,
         pipeline_tick_us=ticks,
         ratios=ratios,
+        realtime_1khz=realtime,
     )
 
 

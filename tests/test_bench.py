@@ -25,7 +25,14 @@ def test_baselines_compute_the_closed_form():
 
 
 def test_small_bench_report_is_complete(tmp_path):
-    r = run_bench(quick=True, solvers_=["closed-form", "pinocchio-qp"], n_solve=3, n_step=60, tick_duration=0.5)
+    r = run_bench(
+        quick=True,
+        solvers_=["closed-form", "pinocchio-qp"],
+        n_solve=3,
+        n_step=60,
+        tick_duration=0.5,
+        realtime_duration=0.2,
+    )
     assert [s.solver for s in r.solvers] == ["closed-form", "pinocchio-qp"]
     for s in r.solvers:
         assert s.limit_violations == 0 and s.rate_violations == 0
@@ -33,8 +40,13 @@ def test_small_bench_report_is_complete(tmp_path):
         assert s.step_100hz_us.median > 0 and s.step_1khz_us.p99 >= s.step_1khz_us.median
     for key in ("inverse_over_bare_ik", "closed_form_step_over_bare_ik", "pinocchio_qp_step_p99_over_median"):
         assert r.ratios[key] > 0
+    assert set(r.realtime_1khz) == {"closed-form", "pinocchio-qp"}
+    for rt in r.realtime_1khz.values():  # a wall-clock 1 kHz replay per backend, as `p3dof run` reports it
+        assert rt["ticks"] >= 50 and rt["latency_ms_max"] >= rt["latency_ms_p99"] >= rt["latency_ms_p50"] > 0
+        assert rt["overruns"] >= 0
     md = r.markdown()
     assert "| closed-form |" in md and "| ratio | measured | target |" in md
+    assert "| 1 kHz real-time replay |" in md
     d = json.loads(json.dumps(r.as_dict()))
     assert d["machine"]["versions"]["numpy"] and d["baselines"]["bare_ik_us"] > 0
     assert d["targets"]["closed_form_step_over_bare_ik"] == "<= 5" and set(d["targets"]) <= set(d["ratios"])
