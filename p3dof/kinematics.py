@@ -85,11 +85,6 @@ class Platform:
         return f"Platform(R={g.R}, r={g.r}, l1={g.l1}, l2={g.l2})"
 
     # ------------------------------------------------------------------ closed form core
-    def _solve(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> dict[str, np.ndarray]:
-        """Vectorised closed form; returns a dict of arrays for N poses, both branches."""
-        with np.errstate(invalid="ignore", over="ignore"):
-            return self._solve_unchecked(heave, roll, pitch)
-
     def _plate_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> tuple[np.ndarray, ...]:
         """Step 1 of the closed form, vectorised: parasitic x, y, yaw (N,) and the C_n components,
         legs-major (3, N) (broadcasting along the long axis is several times faster than along a
@@ -121,35 +116,15 @@ class Platform:
         z = heave + self.home_height
         return x, y, z, yaw, x + Qx, y + Qy, z + qz
 
-    def _legs_batch(
-        self, Cx: np.ndarray, Cy: np.ndarray, Cz: np.ndarray, branches: int = 2
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Step 2, vectorised over legs-major (3, N) C_n components: reach ratio (3, N) and motor
-        angles (branches, 3, N), unwrapped; branch 0 is the home branch."""
+    def _legs_batch(self, Cx: np.ndarray, Cy: np.ndarray, Cz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 2, vectorised over legs-major (3, N) C_n components: reach ratio, home-branch motor
+        angles (unwrapped) and the inward distances from A_n, each (3, N)."""
         g = self.geometry
-        din = g.R - (self._ux * Cx + self._uy * Cy)  # inward distance from A_n
+        din = g.R - (self._ux * Cx + self._uy * Cy)
         D = np.hypot(din, Cz)
         ratio = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1 * D)
-        gamma = np.arctan2(Cz, din)
-        acos = np.arccos(np.clip(ratio, -1.0, 1.0))
-        t1 = np.stack([gamma - acos, gamma + acos][:branches])
+        t1 = np.arctan2(Cz, din) - np.arccos(np.clip(ratio, -1.0, 1.0))
         return ratio, t1, din
-
-    def _solve_unchecked(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> dict[str, np.ndarray]:
-        g = self.geometry
-        x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
-        ratio, t1, din = self._legs_batch(Cx, Cy, Cz)
-        elev = np.arctan2(Cz[None] - g.l1 * np.sin(t1), din[None] - g.l1 * np.cos(t1))
-        return {
-            "x": x,
-            "y": y,
-            "z": z,
-            "yaw": yaw,
-            "C": np.stack([Cx.T, Cy.T, Cz.T], axis=-1),  # (N, 3, 3)
-            "ratio": ratio.T,
-            "t1": _wrap(t1).transpose(0, 2, 1),
-            "t2": _wrap(elev - t1).transpose(0, 2, 1),
-        }
 
     # --------------------------------------------------------------------------- inverse
     def inverse(
@@ -189,8 +164,9 @@ class Platform:
         return _finite_vec("previous", previous), None
 
     def _solve_scalar(self, heave: float, roll: float, pitch: float) -> tuple[Any, ...]:
-        """The closed form of :meth:`_solve` for one pose in plain floats (a single pose is
-        several times faster without numpy; same operations, so the same results to rounding).
+        """The closed form for one pose in plain floats, both branches (the operations of
+        :meth:`_plate_batch` and :meth:`_legs_batch`; without numpy a single pose is several times
+        faster).
 
         Returns x, y, z, yaw, C (3 tuples), ratio (3), and per leg the two branches
         ``(t1_home, t1_alt, t2_home, t2_alt)`` (3 tuples)."""
@@ -342,8 +318,8 @@ class Platform:
         """
         with np.errstate(invalid="ignore", over="ignore"):
             _, _, _, _, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
-            ratio, t1, _ = self._legs_batch(Cx, Cy, Cz, branches=1)
-            ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1[0])) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
+            ratio, t1, _ = self._legs_batch(Cx, Cy, Cz)
+            ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1)) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
         return np.asarray(ok[0] & ok[1] & ok[2])
 
     # --------------------------------------------------------------------- batch inverse
@@ -366,8 +342,7 @@ class Platform:
         with np.errstate(invalid="ignore", over="ignore"):
             # Only the home branch is returned, so only it is computed.
             x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
-            ratio, t1b, din = self._legs_batch(Cx, Cy, Cz, branches=1)
-            a1 = t1b[0]
+            ratio, a1, din = self._legs_batch(Cx, Cy, Cz)
             t2 = _wrap(np.arctan2(Cz - g.l1 * np.sin(a1), din - g.l1 * np.cos(a1)) - a1) if knees else None
             t1 = _wrap(a1)
             rod_bad = ~(np.abs(ratio) <= 1.0)

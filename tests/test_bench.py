@@ -43,7 +43,6 @@ def test_small_bench_report_is_complete(tmp_path):
     assert set(r.realtime_1khz) == {"closed-form", "pinocchio-qp"}
     for rt in r.realtime_1khz.values():  # a wall-clock 1 kHz replay per backend, as `p3dof run` reports it
         assert rt["ticks"] >= 50 and rt["latency_ms_max"] >= rt["latency_ms_p99"] >= rt["latency_ms_p50"] > 0
-        assert rt["overruns"] >= 0
     md = r.markdown()
     assert "| closed-form |" in md and "| ratio | measured | target |" in md
     assert "| 1 kHz real-time replay |" in md

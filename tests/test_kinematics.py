@@ -114,8 +114,8 @@ def test_branch_continuity_near_switch():
         assert sol.branches == ("home", "home", "home")
     angles = np.array(angles)
     # the other branch is close at the top: both solutions differ by < 10 deg there
-    s = platform._solve(top - 1e-7, 0, 0)
-    assert abs(s["t1"][0, 0, 0] - s["t1"][1, 0, 0]) < 10 * DEG
+    legs = platform._solve_scalar(top - 1e-7, 0.0, 0.0)[-1]  # per leg (t1 home, t1 alt, t2 home, t2 alt)
+    assert abs(legs[0][0] - legs[0][1]) < 10 * DEG
     jumps = np.abs(np.diff(angles, axis=0)).max()
     assert jumps < 2 * DEG
 
@@ -124,8 +124,8 @@ def test_previous_selects_other_branch():
     g = p3dof.PlatformGeometry(motor_limit=math.pi / 2)
     platform = p3dof.Platform(g)
     t = Target(0.088)
-    s = platform._solve(t.heave, 0, 0)
-    alt_t1, alt_t2 = s["t1"][1, 0], s["t2"][1, 0]
+    legs = platform._solve_scalar(t.heave, 0.0, 0.0)[-1]  # per leg (t1 home, t1 alt, t2 home, t2 alt)
+    alt_t1, alt_t2 = np.array([leg[1] for leg in legs]), np.array([leg[3] for leg in legs])
     assert np.all(np.abs(alt_t1) <= g.motor_limit)
     sol = platform.inverse(t, previous=alt_t1 + 0.01)
     np.testing.assert_allclose(sol.motor_angles, alt_t1, atol=1e-12)

@@ -205,7 +205,6 @@ class Device:
         self._pending: dict[int, threading.Event] = {}
         self._answers: dict[int, P.Frame] = {}
         self._hello_event = threading.Event()
-        self._status_event = threading.Event()
         # STATUS_REQUEST frames written and STATUS frames received: the link keeps order and each
         # request gets one reply, so a reply that answers ours is the n-th one (request_status).
         self._status_cv = threading.Condition()
@@ -483,7 +482,6 @@ class Device:
                 with self._status_cv:
                     self._status_got = min(self._status_got + 1, self._status_asked)
                     self._status_cv.notify_all()
-                self._status_event.set()
             elif f.type == T.HELLO_REPLY:
                 self.hello = P.HelloReply.decode(f.payload)
                 self._hello_event.set()
