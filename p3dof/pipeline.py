@@ -361,8 +361,11 @@ class Pipeline:
         self._was_active = active
         self._command(target, now)
         self._lat.append(time.perf_counter() - t0)
+        if self.stream is None and not self.record:
+            return
+        ta = target.as_array()
         if self.stream is not None:
-            self.stream.write((now, *self._desired, *self.commanded, *self.actual, *target.as_array(), int(active)))
+            self.stream.write((now, *self._desired, *self.commanded, *self.actual, *ta, int(active)))
         if self.record:
             tel = (*s.accel, *s.angular_velocity) if s is not None else (0.0,) * 6
             self._rows.append(
@@ -371,7 +374,7 @@ class Pipeline:
                     *self._desired,
                     *self.commanded,
                     *self.actual,
-                    *target.as_array(),
+                    *ta,
                     *raw.as_array(),
                     *tel,
                     float(active),
