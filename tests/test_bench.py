@@ -51,3 +51,18 @@ def test_small_bench_report_is_complete(tmp_path):
     assert d["targets"]["closed_form_step_over_bare_ik"] == "<= 5" and set(d["targets"]) <= set(d["ratios"])
     files = write_plots(r, tmp_path)
     assert all(f.stat().st_size > 5000 for f in files)
+
+
+def test_cli_bench_out_writes_table_json_and_plots(tmp_path, capsys):
+    from p3dof.cli import main
+
+    assert main(["bench", "--quick", "--out", str(tmp_path / "b")]) == 0
+    printed = capsys.readouterr().out
+    assert "| ratio | measured | target |" in printed and "| 1 kHz real-time replay |" in printed
+    d = json.loads((tmp_path / "b" / "bench.json").read_text())
+    assert {s["solver"] for s in d["solvers"]} >= {"closed-form", "pinocchio-qp"}
+    assert all(s["limit_violations"] == 0 and s["rate_violations"] == 0 for s in d["solvers"])
+    assert (tmp_path / "b" / "bench.md").read_text().startswith("| solver |")
+    assert (tmp_path / "b" / "step_times.png").stat().st_size > 5000
+    for name in ("bench.json", "bench.md", "step_times.png", "tracking.png"):
+        assert f"wrote {tmp_path / 'b' / name}" in printed
