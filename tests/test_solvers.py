@@ -307,3 +307,24 @@ def test_reduced_jacobian_inverts_the_closed_form_motor_jacobian(target):
     q = s._referee.assemble(sol.motor_angles)
     Jr = reduced_task_jacobian(s._referee, q, MOTOR_Q, PASSIVE_Q)
     np.testing.assert_allclose(Jr @ Jm, np.eye(3), atol=1e-6)
+
+
+def test_pinocchio_qp_interior_and_osqp_paths():
+    """A free step takes the exact unconstrained optimum (no OSQP iterations) and lands on the
+    closed form's answer; a rate-limited one goes through OSQP and sits exactly on the rate bound;
+    the passive joints follow the motors (the loops are closed after every step)."""
+    s = solvers.create("pinocchio-qp", max_rate=1.0)
+    t = p3dof.Target(0.002, 0.004, -0.003)
+    exact = PLATFORM.inverse(t).motor_angles
+    for _ in range(60):
+        r = s.step(t, 0.01)
+    assert s.last_qp_iterations == 0
+    np.testing.assert_allclose(r.motor_angles, exact, atol=1e-9)
+    assert r.closure_residual < 1e-12
+    m0 = r.motor_angles
+    r = s.step(p3dof.Target(0.05, -0.1, 0.1), 0.01)
+    assert s.last_qp_iterations > 0
+    step = np.abs(r.motor_angles - m0)
+    assert np.max(step) == pytest.approx(0.01, abs=1e-15)
+    assert np.all(step <= 0.01)
+    assert r.closure_residual < 1e-12 and r.passive_ok
