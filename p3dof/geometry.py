@@ -5,6 +5,7 @@ All lengths are in metres, all angles in radians. See ``docs/conventions.md``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -84,13 +85,13 @@ class PlatformGeometry:
             raise GeometryError("r", self.r, "plate radius larger than the legs can reach")
 
     # ----------------------------------------------------------------- derived figures
-    @property
+    @functools.cached_property
     def home_height(self) -> float:
         """Height of the plate centre above O with all motors at 0 [m]."""
         gap = self.R - self.l1 - self.r
         return math.sqrt(self.l2**2 - gap**2)
 
-    @property
+    @functools.cached_property
     def home_knee_angle(self) -> float:
         """Knee angle theta_n2 at home [rad] (angle between crank extension and rod)."""
         gap = self.R - self.l1 - self.r  # radial coordinate of C minus B, inward positive

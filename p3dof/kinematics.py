@@ -73,6 +73,7 @@ class Platform:
             [np.stack([z0, z0, vy], 1), np.stack([z0, z0, -vx], 1), np.stack([-vy, vx, z0], 1)], 1
         )  # K_n = [v_n]x with v_n = (vx, vy, 0)
         self._Kv2 = self._Kv @ self._Kv
+        self._vxy = [(float(self._v[n, 0]), float(self._v[n, 1])) for n in range(3)]
         self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
         self._cu = list(zip(self._cxy, self._uxy))
         # Columns (3, 1) for the legs-major batch closed form.
@@ -412,14 +413,22 @@ class Platform:
         D_n = Rz(az) Ry(e0 - e_n) Rz(-az) R_plate, a rotation by (e0 - e_n) about the leg-plane
         normal followed by the plate's; its angle is the misalignment.
         """
-        m = np.asarray(motor_angles, float)
-        k = np.asarray(knee_angles, float)
-        d = self.geometry.home_knee_angle - (m + k)  # (3,)
-        Kn = self._Kv  # (3, 3, 3) cross-product matrices of the leg-plane normals
-        s, c = np.sin(d)[:, None, None], np.cos(d)[:, None, None]
-        M = np.eye(3)[None] + s * Kn + (1.0 - c) * self._Kv2
-        tr = np.einsum("nij,ji->n", M, np.asarray(plate_rotation, float))
-        return np.asarray(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
+        m = np.asarray(motor_angles, float).tolist()
+        k = np.asarray(knee_angles, float).tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(plate_rotation, float).tolist()
+        e0 = self.geometry.home_knee_angle
+        tr = r00 + r11 + r22
+        out = []
+        # M_n = I + sin(d) K + (1 - cos(d)) K^2 (Rodrigues) with K = [v]x, v = (vx, vy, 0):
+        # tr(K R) = vy (r20 - r02) + vx (r12 - r21), tr(K^2 R) = v'Rv - |v|^2 tr(R)
+        for n in range(3):
+            vx, vy = self._vxy[n]
+            d = e0 - (m[n] + k[n])
+            tk = vy * (r20 - r02) + vx * (r12 - r21)
+            tk2 = vx * vx * r00 + vx * vy * (r01 + r10) + vy * vy * r11 - (vx * vx + vy * vy) * tr
+            c = (tr + math.sin(d) * tk + (1.0 - math.cos(d)) * tk2 - 1.0) / 2.0
+            out.append(math.acos(min(1.0, max(-1.0, c))))
+        return np.array(out)
 
     def forward(
         self,

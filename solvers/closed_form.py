@@ -32,6 +32,9 @@ class ClosedFormSolver(Solver):
 
     def _setup(self) -> None:
         self._exact: np.ndarray | None = None
+        g = self.platform.geometry
+        self._A = [tuple(a) for a in g.motor_points().tolist()]
+        self._u = [(math.cos(az), math.sin(az)) for az in g.azimuths]
 
     def step(self, target: object, dt: float) -> Result:
         if self.limits.accel is not None or self.passive == "raise":
@@ -45,34 +48,36 @@ class ClosedFormSolver(Solver):
             sol = self.platform.inverse(t, previous=self._previous(), saturate=True)
         except P3dofError:
             return super().step(target, dt)
-        m = sol.motor_angles
+        ml = sol.motor_angles.tolist()
+        m0l = m0.tolist()
         s = self.limits.rate * dt
         lim = self.limits.position
-        if not (np.all(np.abs(m - m0) <= s) and np.all(np.abs(m) <= lim)):
+        if not all(abs(a - b) <= s and abs(a) <= lim for a, b in zip(ml, m0l)):
             return super().step(target, dt)  # rate-limited: the generic path (Newton FK of the clamp)
-        k = sol.knee_angles
-        mis = self.platform.rod_end_misalignment(m, k, sol.pose.rotation)
+        kl = sol.knee_angles.tolist()
         lo_k, hi_k = self.knee_range
-        if not (np.all((k >= lo_k) & (k <= hi_k)) and np.all(mis <= self.max_misalignment)):
+        R = sol.pose.rotation
+        mis = self.platform.rod_end_misalignment(ml, kl, R).tolist()
+        if not all(lo_k <= x <= hi_k for x in kl) or not all(x <= self.max_misalignment for x in mis):
             return super().step(target, dt)  # the generic path shortens or holds (or warns)
-        _, C_legs = self.platform.leg_points(m, k)
-        closure = float(np.max(np.abs(C_legs - sol.ball_points)))
+        closure = self._closure(ml, kl, sol.ball_points.tolist())
         if not closure < 1e-9:
             return super().step(target, dt)
-        q = joint_configuration(self.platform.geometry, m, k, sol.pose.rotation)
+        m = sol.motor_angles
+        q = joint_configuration(self.platform.geometry, m, sol.knee_angles, R)
         elapsed = time.perf_counter() - t0
         self._v = (m - m0) / dt
         self._q = q
         self._exact = q
         pose = sol.pose
-        err = np.array([pose.heave - t.heave, pose.roll - t.roll, pose.pitch - t.pitch])
+        e = (pose.heave - t.heave, pose.roll - t.roll, pose.pitch - t.pitch)
         limited = []
         for n in range(3):
-            if abs(m[n]) >= lim:
+            if abs(ml[n]) >= lim:
                 limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
-            if abs(m[n] - m0[n]) >= s * (1.0 - 1e-9):
+            if abs(ml[n] - m0l[n]) >= s * (1.0 - 1e-9):
                 limited.append(ActiveLimit(n + 1, LimitKind.RATE))
-        converged = bool(np.max(np.abs(err)) <= self.tol) and math.hypot(*err) <= self.tol
+        converged = max(abs(x) for x in e) <= self.tol and math.hypot(*e) <= self.tol
         warnings = ("target out of reach: saturated at the motor limits",) if sol.saturated else ()
         return Result(
             motor_angles=m.copy(),
@@ -80,13 +85,29 @@ class ClosedFormSolver(Solver):
             joint_names=self.joint_names,
             converged=converged,
             iterations=1,
-            task_error=err,
+            task_error=np.array(e),
             closure_residual=closure,
             limited=tuple(limited),
             solve_time=elapsed,
             pose=pose,
             warnings=warnings,
         )
+
+    def _closure(self, m: list[float], k: list[float], C: list[list[float]]) -> float:
+        """Largest distance component [m] between each leg's C_n from its motor and knee angles
+        (A_n + l1 (-cos m u_n + sin m e_z) + l2 (-cos(m + k) u_n + sin(m + k) e_z)) and the plate's
+        C_n: the loop closure, checked independently of the closed form that produced both."""
+        g = self.platform.geometry
+        l1, l2 = g.l1, g.l2
+        worst = 0.0
+        for n in range(3):
+            (ax, ay, _), (ux, uy) = self._A[n], self._u[n]
+            e = m[n] + k[n]
+            radial = -l1 * math.cos(m[n]) - l2 * math.cos(e)
+            up = l1 * math.sin(m[n]) + l2 * math.sin(e)
+            c = C[n]
+            worst = max(worst, abs(ax + radial * ux - c[0]), abs(ay + radial * uy - c[1]), abs(up - c[2]))
+        return worst
 
     def _propose(self, target: Target, dt: float, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, int]:
         sol = self.platform.inverse(target, previous=self._previous(), saturate=True)

@@ -2,7 +2,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import p3dof
@@ -300,3 +300,27 @@ def test_batch_edge_inputs(platform, recwarn):
     assert b.reason.tolist() == ["rod", "nonfinite", "nonfinite", ""]
     assert b.leg.tolist()[1:] == [0, 0, 0]
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]  # no numpy noise
+
+
+@given(targets(max_heave=0.08, max_angle_deg=25))
+@settings(max_examples=60)
+def test_rod_end_misalignment_matches_the_rotation_it_defines(t):
+    """The trace shortcut against the definition: the angle of D_n = Rz(az) Ry(e0 - e_n) Rz(-az) R_plate
+    (a rotation by e0 - e_n about the leg-plane normal, then the plate's), built with scipy."""
+    from scipy.spatial.transform import Rotation
+
+    platform = p3dof.Platform()
+    try:
+        s = platform.inverse(t)
+    except p3dof.UnreachableError:
+        return
+    g = platform.geometry
+    want = []
+    for n in range(3):
+        az = g.azimuths[n]
+        d = g.home_knee_angle - (s.motor_angles[n] + s.knee_angles[n])
+        axis = np.array([-math.sin(az), math.cos(az), 0.0])
+        D = Rotation.from_rotvec(d * axis).as_matrix() @ s.pose.rotation
+        want.append(Rotation.from_matrix(D).magnitude())
+    got = platform.rod_end_misalignment(s.motor_angles, s.knee_angles, s.pose.rotation)
+    np.testing.assert_allclose(got, want, atol=1e-7)

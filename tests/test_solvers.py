@@ -328,3 +328,28 @@ def test_pinocchio_qp_interior_and_osqp_paths():
     assert np.max(step) == pytest.approx(0.01, abs=1e-15)
     assert np.all(step <= 0.01)
     assert r.closure_residual < 1e-12 and r.passive_ok
+
+
+@given(st_targets=targets(max_heave=0.05, max_angle_deg=15))
+@settings(max_examples=25, deadline=None)
+def test_closed_form_fast_step_matches_the_generic_step(st_targets):
+    """The closed form's fast path (plain-float checks) and the generic safety layer (the engine's
+    evaluation, used with passive="raise") give the same state, limits and closure."""
+    fast = solver("closed-form")
+    slow = solvers.create("closed-form", passive="raise")
+    for frac in (0.25, 0.5, 1.0, 1.0):
+        t = p3dof.Target(st_targets.heave * frac, st_targets.roll * frac, st_targets.pitch * frac)
+        a, b = fast.step(t, 0.01), slow.step(t, 0.01)
+        np.testing.assert_allclose(a.motor_angles, b.motor_angles, atol=1e-12)
+        np.testing.assert_allclose(a.q, b.q, atol=1e-9)
+        assert {str(x) for x in a.limited} == {str(x) for x in b.limited}
+        assert a.closure_residual < 1e-9 and b.closure_residual < 1e-9
+
+
+def test_closed_form_closure_check_sees_a_wrong_knee():
+    s = solver("closed-form")
+    sol = PLATFORM.inverse(p3dof.Target(0.01, 0.03, -0.02))
+    m, k, C = sol.motor_angles.tolist(), sol.knee_angles.tolist(), sol.ball_points.tolist()
+    assert s._closure(m, k, C) < 1e-12
+    k[1] += 1e-3
+    assert s._closure(m, k, C) > 1e-4
