@@ -323,6 +323,46 @@ class Platform:
             ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1)) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
         return np.asarray(ok[0] & ok[1] & ok[2])
 
+    def reachable_one(self, heave: float, roll: float, pitch: float) -> bool:
+        """:meth:`reachable` for one pose, in plain floats (several times faster than a numpy batch
+        below ~30 poses: searches that stop at the first unreachable pose use it)."""
+        if not (math.isfinite(heave) and math.isfinite(roll) and math.isfinite(pitch)):
+            return False
+        R, _, l1sq, l2sq, twol1 = self._scalar_consts
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        q = []
+        sa = sb = 0.0
+        for (cx, cy), (ux, uy) in self._cu:
+            qx = cx * cp + cy * sr * sp
+            qy = cy * cr
+            sa += ux * qx + uy * qy
+            sb += -uy * qx + ux * qy
+            q.append((qx, qy, -cx * sp + cy * sr * cp))
+        yaw = math.atan2(-sb, sa)
+        cyw, syw = math.cos(yaw), math.sin(yaw)
+        Q = []
+        x = y = 0.0
+        for (qx, qy, qz), (ux, uy) in zip(q, self._uxy):
+            Qx, Qy = cyw * qx - syw * qy, syw * qx + cyw * qy
+            t = -uy * Qx + ux * Qy
+            x += -uy * t
+            y += ux * t
+            Q.append((Qx, Qy, qz))
+        x *= -2.0 / 3.0
+        y *= -2.0 / 3.0
+        z = heave + self.home_height
+        lim = self.geometry.motor_limit + LIMIT_TOLERANCE
+        for (Qx, Qy, qz), (ux, uy) in zip(Q, self._uxy):
+            Cz = z + qz
+            din = R - (ux * (x + Qx) + uy * (y + Qy))
+            D = math.hypot(din, Cz)
+            rt = (D * D + l1sq - l2sq) / twol1 / D
+            if not abs(rt) <= 1.0:
+                return False
+            if not abs(_wrap_scalar(math.atan2(Cz, din) - math.acos(rt))) <= lim:
+                return False
+        return True
+
     # --------------------------------------------------------------------- batch inverse
     def inverse_batch(
         self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike, *, knees: bool = True

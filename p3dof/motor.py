@@ -68,21 +68,35 @@ class StepperBank:
         return self.steps * self.settings.step_angle
 
     def update(self, target: ArrayLike, dt: float) -> np.ndarray:
-        """Advance ``dt`` [s] towards ``target`` angles [rad]; return the new shaft angles."""
+        """Advance ``dt`` [s] towards ``target`` angles [rad]; return the new shaft angles.
+
+        Per motor: accelerate at ``max_accel`` towards the (microstep-quantised) target up to
+        ``max_speed``, brake when the stopping distance reaches the error, and snap onto the target
+        on the final approach (no overshoot). Plain floats: three motors are faster without numpy.
+        """
         st = self.settings
-        tgt = np.round(np.asarray(target, float) / st.step_angle) * st.step_angle
-        err = tgt - self._pos
-        v = self.velocity
-        stop = v * v / (2.0 * st.max_accel)
-        towards = np.sign(err) == np.sign(v)
-        accel = np.where((np.abs(err) > stop) | ~towards, np.sign(err), -np.sign(v)) * st.max_accel
-        v_new = np.clip(v + accel * dt, -st.max_speed, st.max_speed)
-        pos = self._pos + 0.5 * (v + v_new) * dt
-        # do not overshoot the target on the final approach
-        crossed = np.sign(tgt - pos) != np.sign(err)
-        pos = np.where(crossed | (np.abs(err) < 0.5 * st.step_angle), tgt, pos)
-        v_new = np.where(crossed | (np.abs(err) < 0.5 * st.step_angle), 0.0, v_new)
-        self._pos = pos
-        self.velocity = v_new
-        self.steps = np.round(pos / st.step_angle).astype(np.int64)
+        step, amax, vmax = st.step_angle, st.max_accel, st.max_speed
+        half = 0.5 * step
+        tg = np.asarray(target, float).tolist()
+        p0 = self._pos.tolist()
+        v0 = self.velocity.tolist()
+        pos_out, vel_out = [], []
+        for t, p, v in zip(tg, p0, v0):
+            tq = round(t / step) * step
+            err = tq - p
+            se, sv = _sign(err), _sign(v)
+            a = (se if (abs(err) > v * v / (2.0 * amax) or se != sv) else -sv) * amax
+            vn = min(vmax, max(-vmax, v + a * dt))
+            pn = p + 0.5 * (v + vn) * dt
+            if _sign(tq - pn) != se or abs(err) < half:  # crossed the target, or within half a step
+                pn, vn = tq, 0.0
+            pos_out.append(pn)
+            vel_out.append(vn)
+        self._pos = np.array(pos_out)
+        self.velocity = np.array(vel_out)
+        self.steps = np.round(self._pos / step).astype(np.int64)
         return self.angles
+
+
+def _sign(x: float) -> int:
+    return (x > 0.0) - (x < 0.0)

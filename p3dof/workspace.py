@@ -289,9 +289,11 @@ class WorkspaceLimiter:
     ``knee + (L - knee) tanh((u - knee)/(L - knee))`` with ``L = 1 - margin`` — C1-smooth, monotone,
     and always strictly inside.
 
-    The edge along a direction is found with three vectorised closed-form batches on a grid that
-    depends only on the direction (in units of :attr:`SCALE`), so one ray always gets the same edge
-    and the output is exactly monotone along it; resolution ~1e-4 of the edge distance.
+    The edge along a direction is the first unreachable point of a fixed grid (in units of
+    :attr:`SCALE`; at extreme tilts the reachable set has islands, so the first one matters), then
+    bisection between it and the point before; for a given search start the result depends only on
+    the direction, so the output is monotone along a ray; resolution ~1e-4 of the edge distance.
+    The points are checked one at a time in plain floats (:meth:`Platform.reachable_one`).
     """
 
     SCALE = np.array([0.1, 0.5, 0.5])
@@ -302,47 +304,65 @@ class WorkspaceLimiter:
         self.knee = knee
         self.L = 1.0 - margin
         self._grid = np.linspace(0.0, 2.0, 33)[1:]
-        self._ray = np.linspace(0.0, 1.0, 9)[1:]
+        # target / knee first (when the limit engages, it is the point that fails), then the
+        # target, then the rest of the way from home
+        ray = np.linspace(0.0, 1.0, 9)[1:] / knee
+        self._precheck = np.r_[ray[-1], 1.0, ray[-2::-1]]
         self._last: tuple[np.ndarray, float] | None = None  # (direction, edge) of the last search
 
-    def _reachable(self, pts: np.ndarray) -> np.ndarray:
-        return self.platform.reachable(pts[:, 0], pts[:, 1], pts[:, 2])
+    def _first_unreachable(self, lam: np.ndarray, n: np.ndarray) -> int:
+        """Index of the first ``lam[i] * n`` (a (heave, roll, pitch) point) that is not reachable,
+        or -1: the points are checked one by one in plain floats and the scan stops there (a
+        batch would check all of them; the answer is the same)."""
+        one = self.platform.reachable_one
+        nh, nr, np_ = (float(v) for v in n)
+        for i, x in enumerate(lam.tolist()):
+            if not one(x * nh, x * nr, x * np_):
+                return i
+        return -1
 
     def edge_distance(self, direction: np.ndarray) -> float:
         """Normalised distance from home to the workspace edge along a unit ``direction``.
 
         The same direction always gives the same edge (cached), so the limit is exactly monotone
         along a ray; a direction close to the previous one starts from a narrow bracket around the
-        previous edge (two batches instead of three).
+        previous edge.
         """
         last = self._last
         if last is not None and np.array_equal(last[0], direction):
             return last[1]
         n = direction * self.SCALE
-        lam, rounds, lo = self._grid, 3, 0.0
+        edge = None
         if last is not None and float(np.dot(last[0], direction)) > 0.999 and 0.0 < last[1] < self._grid[-1]:
-            e = last[1]
-            lam = np.linspace(0.95 * e, 1.05 * e, 26)
-            ok = self._reachable(lam[:, None] * n[None, :])
-            if ok[0] and not ok[-1]:
-                i = int(np.argmin(ok))
-                lam, rounds = np.linspace(lam[i - 1], lam[i], 27)[1:-1], 1
-                lo = float(lam[0]) - (lam[1] - lam[0])
-            else:
-                lam = self._grid
-        edge = self._search(n, lam, rounds, lo)
+            lo, hi = 0.95 * last[1], 1.05 * last[1]
+            if self._reachable_at(lo, n) and not self._reachable_at(hi, n):
+                edge = self._bisect(n, lo, hi, 10)  # resolution 1e-4 of the edge
+        if edge is None:
+            edge = self._search(n)
         self._last = (direction.copy(), edge)
         return edge
 
-    def _search(self, n: np.ndarray, lam: np.ndarray, rounds: int, lo: float) -> float:
-        for _ in range(rounds):
-            ok = self._reachable(lam[:, None] * n[None, :])
-            if ok.all():
-                return float(lam[-1])
-            i = int(np.argmin(ok))
-            lo = float(lam[i - 1]) if i > 0 else lo
-            hi = float(lam[i])
-            lam = np.linspace(lo, hi, 27)[1:-1]
+    def _reachable_at(self, lam: float, n: np.ndarray) -> bool:
+        return self.platform.reachable_one(lam * float(n[0]), lam * float(n[1]), lam * float(n[2]))
+
+    def _search(self, n: np.ndarray) -> float:
+        """The edge from scratch: the first unreachable point of the fixed grid, then bisection
+        between it and the point before (10 halvings: ~6e-5 in normalised units)."""
+        lam = self._grid
+        i = self._first_unreachable(lam, n)
+        if i < 0:
+            return float(lam[-1])
+        lo = float(lam[i - 1]) if i > 0 else 0.0
+        return self._bisect(n, lo, float(lam[i]), 10)
+
+    def _bisect(self, n: np.ndarray, lo: float, hi: float, steps: int) -> float:
+        """Last reachable ``lam`` of a bracket (``lo`` reachable or home, ``hi`` not)."""
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            if self._reachable_at(mid, n):
+                lo = mid
+            else:
+                hi = mid
         return lo
 
     def edge_fraction(self, target: Target) -> float:
@@ -361,7 +381,7 @@ class WorkspaceLimiter:
             return target, False
         # untouched if the whole way from home to target / knee is reachable (checked at 8 points:
         # at extreme tilts the reachable set has islands, so the end point alone proves nothing)
-        if self._reachable(np.vstack([a, self._ray[:, None] * a[None, :] / self.knee])).all():
+        if self._first_unreachable(self._precheck, a) < 0:
             return target, False
         u = self.edge_fraction(target)
         if u <= self.knee:  # grid says inside: verify exactly, never return an unreachable target

@@ -4,7 +4,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
+from hypothesis import strategies as st
 
 import p3dof
 from p3dof.cueing import G, MotionCueing, TransferFunction, load_profile
@@ -150,3 +151,28 @@ def test_stepper_model_speed_accel_and_steps():
         steps = a / st.step_angle
         np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
     np.testing.assert_allclose(bank.angles, [0.5, -0.3, 0.0], atol=st.step_angle)
+
+
+@given(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1), st.floats(-0.02, 0.02))
+@settings(max_examples=60, deadline=None)
+def test_soft_limit_edge_matches_a_dense_batch_scan(h, r, p, turn):
+    """The edge search (plain-float checks, first unreachable grid point, bisection; warm-started
+    from a nearby direction) against a dense vectorised scan of the same ray with reachable()."""
+    d = np.array([h, r, p])
+    assume(np.linalg.norm(d) > 0.1)
+    d /= np.linalg.norm(d)
+
+    def dense(direction):
+        lam = np.linspace(0.0, 2.0, 40001)[1:]
+        pts = lam[:, None] * (direction * WorkspaceLimiter.SCALE)[None, :]
+        ok = PLATFORM.reachable(pts[:, 0], pts[:, 1], pts[:, 2])
+        if ok.all():
+            return 2.0
+        i = int(np.argmin(ok))
+        return float(lam[i - 1]) if i > 0 else 0.0
+
+    lim = WorkspaceLimiter(PLATFORM)
+    assert lim.edge_distance(d) == pytest.approx(dense(d), abs=2e-4)
+    d2 = d + turn * np.array([d[1], -d[0], 0.3])  # a nearby direction: the warm bracket
+    d2 /= np.linalg.norm(d2)
+    assert lim.edge_distance(d2) == pytest.approx(dense(d2), abs=2e-4)
