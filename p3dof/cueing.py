@@ -48,6 +48,7 @@ __all__ = [
     "TiltSettings",
     "TransferFunction",
     "load_profile",
+    "save_profile",
 ]
 
 
@@ -267,6 +268,8 @@ class MotionCueing:
         self.rot_roll = TransferFunction([1.0], [1.0, r.hp_omega_radps])
         self.rot_pitch = TransferFunction([1.0], [1.0, r.hp_omega_radps])
         self.last: dict[str, float] = {}
+        self.live = (1.0, 1.0, 1.0, 1.0)
+        """Live multipliers (master, heave, tilt, rotation) on the profile's gains (the view's sliders)."""
 
     def reset(self) -> None:
         for f in (self.heave_tf, self.lp_x, self.lp_y, self.rot_roll, self.rot_pitch):
@@ -281,19 +284,20 @@ class MotionCueing:
         h, t, r, p = self.profile.heave, self.profile.tilt, self.profile.rotation, self.profile.platform
         ax, ay, az = s.accel
         lim = h.input_limit_mps2
-        heave = h.gain * self.heave_tf(max(-lim, min(lim, az)), dt) * (-1 if h.invert else 1)
+        gm, gh, gt, gr = self.live
+        heave = gm * gh * h.gain * self.heave_tf(max(-lim, min(lim, az)), dt) * (-1 if h.invert else 1)
         max_tilt = math.radians(t.max_tilt_deg)
 
         def tilt(a: float) -> float:
             return math.asin(max(-1.0, min(1.0, a / G)))
 
         # braking (ax < 0) lowers the nose (+pitch); left turn (ay > 0) lowers the right side (+roll)
-        pitch_t = -t.gain_pitch * tilt(self.lp_x(ax, dt)) * (-1 if t.invert_pitch else 1)
-        roll_t = t.gain_roll * tilt(self.lp_y(ay, dt)) * (-1 if t.invert_roll else 1)
+        pitch_t = -gm * gt * t.gain_pitch * tilt(self.lp_x(ax, dt)) * (-1 if t.invert_pitch else 1)
+        roll_t = gm * gt * t.gain_roll * tilt(self.lp_y(ay, dt)) * (-1 if t.invert_roll else 1)
         pitch_t = self.tilt_rate_pitch(max(-max_tilt, min(max_tilt, pitch_t)), dt)
         roll_t = self.tilt_rate_roll(max(-max_tilt, min(max_tilt, roll_t)), dt)
-        roll_r = r.gain_roll * self.rot_roll(s.angular_velocity[0], dt)
-        pitch_r = r.gain_pitch * self.rot_pitch(s.angular_velocity[1], dt)
+        roll_r = gm * gr * r.gain_roll * self.rot_roll(s.angular_velocity[0], dt)
+        pitch_r = gm * gr * r.gain_pitch * self.rot_pitch(s.angular_velocity[1], dt)
         roll, pitch = roll_t + roll_r, pitch_t + pitch_r
         hc = p.rotation_center_height_m
         heave += hc * (1.0 - math.cos(roll) * math.cos(pitch))
@@ -305,3 +309,63 @@ class MotionCueing:
             "pitch_rot": pitch_r,
         }
         return Target(heave, roll, pitch)
+
+
+def save_profile(
+    path: str | Path,
+    profile: Profile,
+    master: float = 1.0,
+    heave: float = 1.0,
+    tilt: float = 1.0,
+    rotation: float = 1.0,
+) -> Path:
+    """Write ``profile`` to a TOML file with live gains folded into its own (``master`` times the
+    channel's: heave ``gain``; tilt ``gain_pitch``/``gain_roll``; rotation ``gain_roll``/``gain_pitch``).
+
+    An existing file is updated in place, keeping its comments and layout (tomlkit); a new one starts
+    from the bundled profile's text (its comments explain every key). The result is read back with
+    :func:`load_profile` before it replaces the file.
+
+    Raises:
+        InvalidInputError: The file cannot be read or written, is not TOML, or a folded gain leaves
+            its allowed range.
+    """
+    import copy
+
+    import tomlkit
+
+    out = copy.deepcopy(profile)
+    out.heave.gain *= master * heave
+    out.tilt.gain_pitch *= master * tilt
+    out.tilt.gain_roll *= master * tilt
+    out.rotation.gain_roll *= master * rotation
+    out.rotation.gain_pitch *= master * rotation
+    p = Path(path)
+    try:
+        text = p.read_text() if p.exists() else DEFAULT_PROFILE_PATH.read_text()
+        doc = tomlkit.parse(text)
+    except OSError as e:
+        raise InvalidInputError("profile", str(p), f"cannot read it: {e.strerror or e}") from None
+    except Exception as e:  # tomlkit's parse errors
+        raise InvalidInputError("profile", str(p), f"not a valid TOML file: {e}") from None
+    for sec in _SECTIONS:
+        table = doc.get(sec)
+        if table is None:
+            table = tomlkit.table()
+            doc[sec] = table
+        for f in fields(getattr(out, sec)):
+            v = getattr(getattr(out, sec), f.name)
+            if isinstance(v, float):
+                v = round(v, 9)
+            if f.name not in table or table[f.name] != v:  # untouched keys keep their text
+                table[f.name] = v
+    new = tomlkit.dumps(doc)
+    _profile_from(tomllib.loads(new))  # what we write must load
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(new)
+        tmp.replace(p)
+    except OSError as e:
+        raise InvalidInputError("profile", str(p), f"cannot write it: {e.strerror or e}") from None
+    return p

@@ -17,7 +17,7 @@ import logging
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -33,6 +33,7 @@ from .sinks import SimulatedMotors, Sink
 from .telemetry.base import Source
 from .telemetry.sample import GameState, TelemetrySample
 from .values import Target
+from .view.controls import Controls, Gains
 from .workspace import WorkspaceLimiter
 
 log = logging.getLogger("p3dof.pipeline")
@@ -68,7 +69,19 @@ def realtime_priority(cpu: int | None = None) -> list[str]:
     return done
 
 
-__all__ = ["MOTORS_COLUMNS", "GainPoint", "Pipeline", "RunReport", "RunSummary", "command_law", "gain_study"]
+Observer = Callable[["Pipeline", tuple[float, ...]], None]
+"""Called after every tick with the pipeline and the tick's row (:data:`ROW_FIELDS`)."""
+
+__all__ = [
+    "MOTORS_COLUMNS",
+    "ROW_FIELDS",
+    "GainPoint",
+    "Pipeline",
+    "RunReport",
+    "RunSummary",
+    "command_law",
+    "gain_study",
+]
 
 # one recorded row per tick, by name: (column, width)
 _COLUMNS: tuple[tuple[str, int], ...] = (
@@ -82,6 +95,22 @@ _COLUMNS: tuple[tuple[str, int], ...] = (
     ("active", 1),
 )
 _WIDTH = sum(w for _, w in _COLUMNS)
+
+ROW_FIELDS: tuple[str, ...] = (
+    "t_s",
+    *(f"{kind}{n}_rad" for kind in ("desired", "commanded", "actual") for n in (1, 2, 3)),
+    *(f"{kind}_{dof}" for kind in ("target", "raw_target") for dof in ("heave_m", "roll_rad", "pitch_rad")),
+    "ax_mps2",
+    "ay_mps2",
+    "az_mps2",
+    "wx_radps",
+    "wy_radps",
+    "wz_radps",
+    "active",
+    "latency_s",
+)
+"""What an observer's row holds, in order (one row per tick; ``target`` after the soft limit,
+``raw_target`` before it; ``active``: 1.0 when telemetry drives the platform)."""
 
 
 MOTORS_COLUMNS = (
@@ -235,7 +264,13 @@ class Pipeline:
         record: Keep arrays for plots / CSV (disable for endless live runs).
         park: The pose the platform rests at when no telemetry drives it and parks at (default home).
         ramp_time: On every start and resume (after a pause or telemetry loss) the target eases from
-            the park pose to the live cue over this long [s] (smoothstep; 0 disables).
+            the park pose to the live cue over this long [s] (smoothstep; 0 disables); a pause eases
+            it out over the same time.
+        controls: Live controls (:class:`p3dof.view.controls.Controls`: pause, park, e-stop,
+            gains), read once per tick; their e-stop reaches the sink at once.
+        observers: Called after every tick with ``(pipeline, row)`` (``row``: the tick's values in
+            the order of :data:`ROW_FIELDS`); they must return quickly (the web view appends to a
+            bounded queue, the terminal status line prints a few times a second).
     """
 
     def __init__(
@@ -256,6 +291,8 @@ class Pipeline:
         notice: Callable[[str], None] | None = None,
         notice_interval: float = 3.0,
         stream: CsvStream | None = None,
+        controls: Controls | None = None,
+        observers: Sequence[Observer] = (),
     ) -> None:
         from .solving import load_solvers
 
@@ -298,6 +335,10 @@ class Pipeline:
         self.stream = stream
         self._next_notice = notice_interval
         self._rows: list[tuple[float, ...]] = []
+        self.controls = controls
+        self.observers = list(observers)
+        if controls is not None:
+            controls.on_estop(self._estop_hook, self._estop_reset_hook)
         self._reset_state()
 
     @property
@@ -316,7 +357,9 @@ class Pipeline:
         self.commanded = np.zeros(3)
         self.actual = np.zeros(3)
         self._cmd_v = np.zeros(3)
-        self._ramp_start = 0.0
+        self._level = 0.0  # 0: park pose .. 1: full cue (the soft start / pause ramp)
+        self._gains = Gains()
+        self._estopped = False
         self._desired = np.zeros(3)
         self.counters = {
             "ticks": 0,
@@ -327,6 +370,7 @@ class Pipeline:
             "overruns": 0,
             "watchdog_trips": 0,
             "solver_failures": 0,
+            "estop_ticks": 0,
         }
         self.device_lost_at: float | None = None
         self._lat: list[float] = []
@@ -340,13 +384,23 @@ class Pipeline:
             self.latest = sample
             self.last_valid = now
         s = self.latest
-        active = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
+        live = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
+        ctl = self.controls
+        paused = estop = parked = False
+        if ctl is not None:
+            estop, parked, paused = ctl.estop, ctl.parked, ctl.paused
+            if self._gains != ctl.gains:
+                self._gains = self._gains.towards(ctl.gains, self.dt)
+                self.cueing.live = self._gains.as_tuple()
+        active = live and not parked and not estop and not (paused and self._level <= 0.0)
         if active:
             assert s is not None
             if not self._was_active:
-                self._ramp_start = now  # (re)start: ease in from the park pose, never a jump
+                self._level = 0.0  # (re)start: ease in from the park pose, never a jump
             raw = self.cueing.update(s, self.dt)
-            a = _smoothstep((now - self._ramp_start) / self.ramp_time) if self.ramp_time > 0 else 1.0
+            a = _smoothstep(self._level)
+            step = self.dt / self.ramp_time if self.ramp_time > 0 else 1.0
+            self._level = max(0.0, self._level - step) if paused else min(1.0, self._level + step)
             if a < 1.0:
                 pk = self.park_pose
                 raw = Target(*(p + a * (c - p) for p, c in zip(pk.as_array(), raw.as_array())))
@@ -354,32 +408,45 @@ class Pipeline:
             self.counters["saturated"] += int(sat)
             self.counters["active_ticks"] += 1
         else:
-            if self._was_active:
+            if self._was_active and not live:
                 self.counters["watchdog_trips"] += 1
             self.cueing.reset()
+            self._level = 0.0
             raw = target = self.park_pose
         self._was_active = active
-        self._command(target, now)
-        self._lat.append(time.perf_counter() - t0)
-        if self.stream is None and not self.record:
+        if estop:
+            self.counters["estop_ticks"] += 1  # latched: nothing is commanded, the motors hold
+            self.counters["ticks"] += 1
+        else:
+            self._command(target, now)
+        lat = time.perf_counter() - t0
+        self._lat.append(lat)
+        if self.stream is None and not self.record and not self.observers:
             return
         ta = target.as_array()
         if self.stream is not None:
             self.stream.write((now, *self._desired, *self.commanded, *self.actual, *ta, int(active)))
-        if self.record:
+        if self.record or self.observers:
             tel = (*s.accel, *s.angular_velocity) if s is not None else (0.0,) * 6
-            self._rows.append(
-                (
-                    now,
-                    *self._desired,
-                    *self.commanded,
-                    *self.actual,
-                    *ta,
-                    *raw.as_array(),
-                    *tel,
-                    float(active),
-                )
-            )
+            row = (now, *self._desired, *self.commanded, *self.actual, *ta, *raw.as_array(), *tel, float(active))
+            if self.record:
+                self._rows.append(row)
+            for ob in self.observers:
+                ob(self, (*row, lat))
+
+    def _estop_hook(self) -> None:
+        """E-stop pressed (any thread): the sink stops at once; the loop stops commanding."""
+        self._estopped = True
+        self.sink.estop()
+
+    def _estop_reset_hook(self) -> None:
+        """E-stop cleared: the sink is re-armed and commands continue from where the motors are."""
+        self.sink.reset_estop()
+        self.commanded = np.array(self.actual, float)
+        self._cmd_v = np.zeros(3)
+        self.solver.reset(np.clip(self.commanded, -self.limits.position, self.limits.position))
+        self._desired = self.solver.motor_angles
+        self._estopped = False
 
     def _command(self, target: Target, now: float) -> None:
         try:
@@ -462,7 +529,7 @@ class Pipeline:
             log.error("device lost at t = %.2f s: %s", self.device_lost_at, e)
         finally:
             try:
-                if self.device_lost_at is None:
+                if self.device_lost_at is None and not (self.controls is not None and self.controls.estop):
                     self.park(k, wall0, park_timeout)
             finally:
                 self.sink.close()

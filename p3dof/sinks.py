@@ -50,6 +50,13 @@ class Sink(abc.ABC):
         """Counters for the run summary (empty by default)."""
         return {}
 
+    def estop(self) -> None:  # noqa: B027 - optional hook
+        """E-stop pressed: stop at once. May be called from another thread than :meth:`write`; the
+        pipeline stops writing until :meth:`reset_estop`. Default: nothing more."""
+
+    def reset_estop(self) -> None:  # noqa: B027 - optional hook
+        """E-stop cleared: accept commands again."""
+
 
 class SimulatedMotors(Sink):
     """The stepper model (:mod:`p3dof.motor`) standing in for the hardware."""
@@ -63,6 +70,10 @@ class SimulatedMotors(Sink):
 
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray:
         return self.bank.update(commanded, dt)
+
+    def estop(self) -> None:
+        """The model stops dead (as a driver cutting the motors would)."""
+        self.bank.velocity = np.zeros_like(self.bank.velocity)
 
 
 class CsvSink(Sink):

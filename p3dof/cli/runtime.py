@@ -1,4 +1,4 @@
-"""Runtime commands: ``demo``, ``run``, ``record``, ``fake-ac``."""
+"""Runtime commands: ``demo``, ``run``, ``view``, ``record``, ``fake-ac``."""
 
 from __future__ import annotations
 
@@ -24,6 +24,16 @@ from ._common import (
     rig_from_args,
     say,
 )
+
+
+def view_address(text: str) -> Any:
+    """argparse type of ``--view``: ``PORT`` or ``HOST:PORT``."""
+    from ..view.server import parse_view_address
+
+    try:
+        return parse_view_address(text)
+    except InvalidInputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
@@ -91,6 +101,20 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
     else:  # without a rig file: the paper-like stepper model (slower than the command limits)
         sink = SimulatedMotors(_stepper_settings(rig) if rig.path is not None else None)
     stream = CsvStream(Path(out, "motors.csv"), MOTORS_COLUMNS) if out else None
+    view_addr = getattr(args, "view", None)
+    controls = hub = status_line = server = None
+    observers: list[Any] = []
+    if view_addr is not None:
+        from ..view.controls import Controls
+        from ..view.hub import ViewHub
+
+        controls, hub = Controls(), ViewHub()
+        observers.append(hub)
+    elif not offline and not args.json:
+        from ..view.terminal import TerminalStatus
+
+        status_line = TerminalStatus()
+        observers.append(status_line)
     try:
         pipe = Pipeline(
             source,
@@ -105,17 +129,34 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
             ramp_time=args.ramp,
             notice=say,
             stream=stream,
+            controls=controls,
+            observers=observers,
         )
-        if offline and source.replay and not args.device:
+        if hub is not None and controls is not None:
+            server = _start_view(args, pipe, hub, controls, rig, source_url)
+        if offline and source.replay and not args.device and server is None:
             report = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
         else:
             report = pipe.run_realtime(duration=args.duration)
     finally:
         if stream is not None:
             stream.close()
+        if status_line is not None:
+            status_line.close()
+        if server is not None:
+            server.stop()
     summary = report.summary
     if out is not None:
         files = write_outputs(report, out, pipe.limit, pipe.k, motors_csv=False)
+        if len(report.t):
+            from ..view.replay import write_replay_html
+
+            title = f"p3dof {'demo' if offline else 'run'}: {source_url} -> {pipe.solver_name}"
+            files.append(
+                write_replay_html(
+                    Path(out, "replay.html"), report.t, report.actual, report.target, pipe.platform, title=title
+                )
+            )
         summary.files = [str(f) for f in files]
     if offline:
         settings = sink.settings if isinstance(sink, SimulatedMotors) else None
@@ -135,6 +176,35 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
         )
         return EXIT_NO_TELEMETRY
     return EXIT_OK
+
+
+def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, rig: Any, source_url: str) -> Any:
+    """Start the live view beside ``pipe`` and print its URL."""
+    from ..view.server import ViewServer
+
+    hub.pipeline = pipe
+    prof = args.profile or (rig.profile_for(source_url) if isinstance(rig.profile_for(source_url), str) else None)
+    server = ViewServer(
+        hub,
+        controls,
+        args.view,
+        token=args.view_token,
+        platform=pipe.platform,
+        profile_path=prof,
+        info={
+            "mode": "live",
+            "source": source_url,
+            "solver": pipe.solver_name,
+            "sink": pipe.sink.name,
+            "rate_hz": pipe.rate,
+            "rig": str(rig.path) if rig.path is not None else "Table I (default)",
+        },
+    )
+    url = server.start()
+    say(f"live view: {url}  (open it in a browser; Esc or the red button there is an e-stop)")
+    if server.token is not None and not args.view.loopback:
+        say("the view is reachable from other machines: the token in the URL is needed for every control")
+    return server
 
 
 def _stepper_settings(rig: Any) -> Any:
@@ -157,6 +227,42 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     return _run_pipeline(args, args.source, offline=False)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Replay a recorded run directory (its motors.csv) in the live view."""
+    from ..view.controls import Controls
+    from ..view.hub import ViewHub
+    from ..view.replay import RunReplay
+    from ..view.server import ViewServer
+
+    rig = rig_from_args(args)
+    platform = Platform(rig.geometry)
+    replay = RunReplay(args.recording, platform, speed=args.speed, loop=not args.once)
+    hub = ViewHub()
+    hub.pipeline = replay
+    info = {
+        "mode": "replay",
+        "source": str(args.recording),
+        "solver": "recorded",
+        "sink": "none",
+        "rate_hz": replay.rate,
+    }
+    server = ViewServer(hub, Controls(), args.view, token=args.view_token, platform=platform, info=info)
+    url = server.start()
+    n = len(replay.cols["t_s"])
+    say(
+        f"replaying {args.recording} ({n} ticks, {replay.cols['t_s'][-1] - replay.cols['t_s'][0]:.1f} s) at {args.speed:g}x"
+    )
+    say(f"view: {url}  (Ctrl-C to stop)")
+    try:
+        played = replay.play(hub, duration=args.duration)
+    except KeyboardInterrupt:
+        played = replay.counters["ticks"]
+    finally:
+        server.stop()
+    say(f"played {played} ticks")
+    return EXIT_OK
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -247,8 +353,20 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
         metavar="S",
         help="no valid telemetry for S seconds (or the game paused) -> ease home (default 0.5)",
     )
-    p.add_argument("--out", metavar="DIR", help="write motors.csv (streamed) and the figures here")
+    p.add_argument("--out", metavar="DIR", help="write motors.csv (streamed), the figures and replay.html here")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument(
+        "--view",
+        type=view_address,
+        metavar="[HOST:]PORT",
+        help="serve the live view (3-D rig, plots, controls, e-stop) on PORT (0: any free port; host default "
+        "127.0.0.1, another address needs the printed token); the run goes on the wall clock",
+    )
+    p.add_argument(
+        "--view-token",
+        metavar="TOKEN",
+        help="token for the view's controls (default: generated and printed when not bound to loopback)",
+    )
 
 
 def add_parsers(sub: Any) -> None:
@@ -259,6 +377,22 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("run", help="live: telemetry source -> cueing -> IK -> motors (Ctrl-C parks)")
     _add_run_args(p, with_source=True)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("view", help="replay a recorded run (run/demo --out DIR) in the live view in a browser")
+    p.add_argument("recording", metavar="DIR", help="a run directory with motors.csv (or the motors.csv itself)")
+    p.add_argument(
+        "--view",
+        type=view_address,
+        default=view_address("127.0.0.1:8050"),
+        metavar="[HOST:]PORT",
+        help="where to serve (default 127.0.0.1:8050; another address needs the printed token)",
+    )
+    p.add_argument("--view-token", metavar="TOKEN", help="token (default: generated when not bound to loopback)")
+    p.add_argument("--speed", type=ranged(0.01, 100.0, "x"), default=1.0, metavar="X", help="replay speed (default 1)")
+    p.add_argument("--once", action="store_true", help="play once (default: loop until Ctrl-C)")
+    p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds of wall time")
+    add_rig_arg(p)
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("record", help="record a telemetry source to a CSV recording (streamed, flushed every second)")
     p.add_argument("--source", required=True, metavar="URL", help="any source URL (see `p3dof run --help`)")

@@ -802,5 +802,14 @@ class DeviceSink(Sink):
         if self.device is not None:
             self.device.close(park=self.device.lost_for() == 0.0)
 
+    def estop(self) -> None:
+        """ESTOP to the device now (ahead of anything queued); setpoints are refused until reset."""
+        if self.device is not None:
+            self.device.estop()
+
+    def reset_estop(self) -> None:
+        if self.device is not None:
+            self.device.reset_estop()
+
     def stats(self) -> dict[str, Any]:
         return self.device.report().as_dict() if self.device else {}

@@ -1,0 +1,55 @@
+"""The bridge between the control loop and the web view.
+
+The pipeline calls the hub after every tick (it is a pipeline *observer*) with the tick's row; the
+hub appends it to a bounded queue (``collections.deque(maxlen=...)``: an O(1) append, no lock, no
+allocation beyond the row the pipeline made anyway). The web server drains the queue at its own
+rate (30 Hz) on its own thread; if it falls behind, the oldest rows are dropped and counted, the
+control loop never waits.
+"""
+
+from __future__ import annotations
+
+import collections
+from typing import Any
+
+__all__ = ["ViewHub"]
+
+
+class ViewHub:
+    """Observer of a :class:`p3dof.pipeline.Pipeline` for the web view.
+
+    Args:
+        maxlen: Rows kept until the server takes them (2 s at 1 kHz by default).
+
+    Attributes:
+        pipeline: The pipeline seen last (for its counters and status; read-only from the server).
+        published: Rows published so far.
+    """
+
+    def __init__(self, maxlen: int = 2048) -> None:
+        self._rows: collections.deque[tuple[float, ...]] = collections.deque(maxlen=maxlen)
+        self.pipeline: Any = None
+        self.published = 0
+        self.taken = 0
+
+    def __call__(self, pipeline: Any, row: tuple[float, ...]) -> None:
+        self.pipeline = pipeline
+        self._rows.append(row)
+        self.published += 1
+
+    def take(self) -> list[tuple[float, ...]]:
+        """Every row published since the last call (oldest first; single consumer)."""
+        out = []
+        pop = self._rows.popleft
+        while True:
+            try:
+                out.append(pop())
+            except IndexError:
+                break
+        self.taken += len(out)
+        return out
+
+    @property
+    def dropped(self) -> int:
+        """Rows the queue dropped because nobody took them in time."""
+        return max(0, self.published - self.taken - len(self._rows))

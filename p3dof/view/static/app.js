@@ -1,0 +1,287 @@
+// p3dof live view: meshcat 3-D rig, uPlot plots, status and controls over the /api endpoints.
+// Units: the API is SI (m, rad, s); this page shows mm and degrees, always labelled.
+"use strict";
+
+const WINDOW_S = 20;          // rolling plot window [s]
+const DEG = 180 / Math.PI;
+const params = new URLSearchParams(location.search);
+const TOKEN = params.get("token") || "";
+
+const state = {
+  fields: null, idx: {}, info: {}, t: [], series: {}, plots: [], viewer: null, sceneReady: false,
+  lastStatus: null, frames: 0, ws: null, limitDeg: 45,
+};
+window.p3dofView = state;  // for scripts and tests: frames received, last status
+
+function $(id) { return document.getElementById(id); }
+
+// ------------------------------------------------------------------------------- controls
+async function post(path, body) {
+  const headers = { "Content-Type": "application/json" };
+  if (TOKEN) headers["X-P3dof-Token"] = TOKEN;
+  try {
+    const r = await fetch(path, { method: "POST", headers, body: JSON.stringify(body || {}) });
+    const j = await r.json();
+    if (!j.ok) note(`${path}: ${j.error || r.status}`, true);
+    return j;
+  } catch (e) {
+    note(`${path}: ${e}`, true);
+    return { ok: false };
+  }
+}
+
+function note(text, bad) {
+  const li = document.createElement("li");
+  li.textContent = `${new Date().toLocaleTimeString()}  ${text}`;
+  if (bad) li.style.color = "#c0392b";
+  const ul = $("events");
+  ul.insertBefore(li, ul.firstChild);
+  while (ul.children.length > 40) ul.removeChild(ul.lastChild);
+}
+
+function estop() { post("/api/estop").then(j => j.ok && note("E-STOP latched")); }
+$("btn-estop").addEventListener("click", estop);
+document.addEventListener("keydown", ev => { if (ev.key === "Escape") estop(); });
+$("btn-reset").addEventListener("click", () => post("/api/reset").then(j => j.ok && note("e-stop reset: paused")));
+$("btn-pause").addEventListener("click", () => post("/api/pause").then(j => j.ok && note("pause")));
+$("btn-resume").addEventListener("click", () => post("/api/resume").then(j => j.ok && note("resume")));
+$("btn-park").addEventListener("click", () => post("/api/park").then(j => j.ok && note("park")));
+$("btn-save").addEventListener("click", () => post("/api/profile").then(j => {
+  if (j.ok) { $("save-msg").textContent = `wrote ${j.path}`; note(`profile saved to ${j.path}`); }
+}));
+
+const GAIN_LABELS = { master: "intensity (all)", heave: "heave", tilt: "tilt (sustained accel.)", rotation: "rotation (onsets)" };
+function buildGains(ranges) {
+  const box = $("gains");
+  box.textContent = "";
+  for (const [name, [lo, hi]] of Object.entries(ranges)) {
+    const row = document.createElement("div");
+    row.className = "gain";
+    const lab = document.createElement("label");
+    lab.textContent = GAIN_LABELS[name] || name;
+    lab.htmlFor = `gain-${name}`;
+    const inp = document.createElement("input");
+    Object.assign(inp, { type: "range", min: lo, max: hi, step: 0.05, value: 1, id: `gain-${name}` });
+    const val = document.createElement("span");
+    val.id = `gain-${name}-val`;
+    val.textContent = "1.00×";
+    inp.addEventListener("input", () => { val.textContent = `${Number(inp.value).toFixed(2)}×`; });
+    inp.addEventListener("change", () => post("/api/gains", { [name]: Number(inp.value) }));
+    row.append(lab, inp, val);
+    box.append(row);
+  }
+}
+
+// ------------------------------------------------------------------------------- plots
+const PLOTS = [
+  { id: "plot-accel", title: "Car acceleration in [m/s²]", y: "m/s²", series: [
+    ["ax_mps2", "ax (fwd)", "#d62728"], ["ay_mps2", "ay (left)", "#2ca02c"], ["az_mps2", "az (up)", "#1f77b4"]],
+    f: v => v },
+  { id: "plot-heave", title: "Heave cue [mm]: before / after the soft limit", y: "mm", series: [
+    ["raw_target_heave_m", "heave raw", "#f0a33a", [6, 4]], ["target_heave_m", "heave limited", "#2d6cdf"]],
+    f: v => v * 1000 },
+  { id: "plot-tilt", title: "Roll / pitch cue [deg]: before / after the soft limit", y: "deg", series: [
+    ["raw_target_roll_rad", "roll raw", "#e377c2", [6, 4]], ["target_roll_rad", "roll limited", "#9467bd"],
+    ["raw_target_pitch_rad", "pitch raw", "#bcbd22", [6, 4]], ["target_pitch_rad", "pitch limited", "#8c564b"]],
+    f: v => v * DEG },
+  { id: "plot-motors", title: "Motor angles [deg]: desired (dashed) / commanded (thin) / actual, ±limit", y: "deg", series: [
+    ["desired1_rad", "m1 desired", "#d62728", [5, 4]], ["commanded1_rad", "m1 cmd", "#d62728", null, 1],
+    ["actual1_rad", "m1 actual", "#d62728", null, 2.2],
+    ["desired2_rad", "m2 desired", "#2ca02c", [5, 4]], ["commanded2_rad", "m2 cmd", "#2ca02c", null, 1],
+    ["actual2_rad", "m2 actual", "#2ca02c", null, 2.2],
+    ["desired3_rad", "m3 desired", "#1f77b4", [5, 4]], ["commanded3_rad", "m3 cmd", "#1f77b4", null, 1],
+    ["actual3_rad", "m3 actual", "#1f77b4", null, 2.2]],
+    f: v => v * DEG, limits: true },
+  { id: "plot-latency", title: "Tick latency [ms]", y: "ms", series: [["latency_s", "latency", "#444"]],
+    f: v => v * 1000 },
+];
+
+function plotWidth(el) { return Math.max(300, el.clientWidth - 6); }
+
+function buildPlots() {
+  for (const p of PLOTS) {
+    const el = $(p.id);
+    el.textContent = "";
+    const series = [{ label: "t [s]" }];
+    for (const [, label, color, dash, width] of p.series) {
+      series.push({ label, stroke: color, width: width || 1.5, dash: dash || undefined, points: { show: false } });
+    }
+    if (p.limits) {
+      series.push({ label: "+limit", stroke: "#c0392b", dash: [2, 3], width: 1, points: { show: false } });
+      series.push({ label: "-limit", stroke: "#c0392b", dash: [2, 3], width: 1, points: { show: false } });
+    }
+    const opts = {
+      title: p.title, width: plotWidth(el), height: p.id === "plot-motors" ? 210 : 150,
+      scales: { x: { time: false } }, series, legend: { live: false },
+      axes: [{ label: "session time [s]", size: 34 }, { label: p.y, size: 50 }],
+    };
+    const data = series.map(() => []);
+    p.data = data;
+    p.u = new uPlot(opts, data, el);
+    state.plots.push(p);
+  }
+  window.addEventListener("resize", () => { for (const p of state.plots) p.u.setSize({ width: plotWidth($(p.id)), height: p.u.height }); });
+}
+
+function addRows(rows) {
+  const ti = state.idx.t_s;
+  for (const r of rows) {
+    const t = r[ti];
+    if (state.t.length && t < state.t[state.t.length - 1]) {  // a new run / replay restart
+      for (const p of state.plots) for (const d of p.data) d.length = 0;
+      state.t.length = 0;
+    }
+    state.t.push(t);
+    for (const p of state.plots) {
+      p.data[0].push(t);
+      p.series.forEach(([name], k) => p.data[k + 1].push(p.f(r[state.idx[name]])));
+      if (p.limits) { p.data[p.series.length + 1].push(state.limitDeg); p.data[p.series.length + 2].push(-state.limitDeg); }
+    }
+  }
+  const tEnd = state.t[state.t.length - 1];
+  let cut = 0;
+  while (cut < state.t.length && state.t[cut] < tEnd - WINDOW_S) cut++;
+  if (cut) {
+    state.t.splice(0, cut);
+    for (const p of state.plots) for (const d of p.data) d.splice(0, cut);
+  }
+}
+
+function redraw() { for (const p of state.plots) p.u.setData(p.data); }
+
+// ----------------------------------------------------------------------------- usage & status
+function buildUsage() {
+  const box = $("usage");
+  box.textContent = "";
+  for (const dof of ["heave", "roll", "pitch"]) {
+    const row = document.createElement("div");
+    row.className = "meter";
+    row.id = `meter-${dof}`;
+    row.innerHTML = `<span>${dof}</span><div class="bar"><div class="raw"></div><div class="lim"></div>` +
+      `<div class="edge" style="left:calc(100% - 2px)"></div></div><span class="txt">—</span>`;
+    box.append(row);
+  }
+}
+
+function showUsage(u) {
+  if (!u) return;
+  for (const [dof, v] of Object.entries(u.per_dof)) {
+    const row = $(`meter-${dof}`);
+    if (!row) continue;
+    const raw = Math.abs(v.raw), lim = Math.abs(v.limited);
+    row.querySelector(".raw").style.width = `${Math.min(100, raw * 100)}%`;
+    row.querySelector(".lim").style.width = `${Math.min(100, lim * 100)}%`;
+    row.querySelector(".txt").textContent = `${(lim * 100).toFixed(0)} % (raw ${(raw * 100).toFixed(0)} %)`;
+    row.classList.toggle("over", raw > 1);
+  }
+  $("ray").textContent = u.edge_fraction_raw == null ? "outside" : `${(u.edge_fraction_raw * 100).toFixed(0)} %`;
+}
+
+function fmt(v, digits) {
+  if (v == null) return "—";
+  if (typeof v === "number") return Number.isInteger(v) ? String(v) : v.toFixed(digits == null ? 3 : digits);
+  if (typeof v === "object") return Object.entries(v).map(([k, x]) => `${k} ${fmt(x, digits)}`).join(", ") || "none";
+  return String(v);
+}
+
+function showStatus(s) {
+  state.lastStatus = s;
+  const c = s.controls || {};
+  const mode = $("mode");
+  let text = "stopped", cls = "off";
+  if (c.estop) { text = "E-STOP"; cls = "bad"; }
+  else if (c.parked) { text = "parked"; cls = "warn"; }
+  else if (c.paused) { text = "paused"; cls = "warn"; }
+  else if (s.running && s.active) { text = "driving"; cls = "ok"; }
+  else if (s.running) { text = `waiting (${s.telemetry_state || "no telemetry"})`; cls = "warn"; }
+  mode.textContent = text;
+  mode.className = `pill ${cls}`;
+  $("btn-estop").classList.toggle("latched", !!c.estop);
+  const rows = [];
+  const add = (k, v) => rows.push([k, v]);
+  if (s.source) {
+    add("source", `${s.source.description || s.source.url}`);
+    add("packets", `${s.source.received} received, ${s.source.accepted} accepted; rejected: ${fmt(s.source.rejected)}`);
+  }
+  add("telemetry state", s.telemetry_state);
+  if (s.watchdog) add("watchdog", `${s.watchdog.tripped ? "TRIPPED" : "ok"} (last sample ${fmt(s.watchdog.age_s, 2)} s ago, timeout ${s.watchdog.timeout_s} s, trips ${s.watchdog.trips})`);
+  if (s.pose) add("plate pose", `heave ${(s.pose.heave_m * 1000).toFixed(1)} mm, roll ${(s.pose.roll_rad * DEG).toFixed(2)}°, pitch ${(s.pose.pitch_rad * DEG).toFixed(2)}°; parasitic x ${(s.pose.x_m * 1000).toFixed(2)} mm, y ${(s.pose.y_m * 1000).toFixed(2)} mm, yaw ${(s.pose.yaw_rad * DEG).toFixed(3)}°`);
+  if (s.motors_rad) add("motors actual", s.motors_rad.actual.map(v => `${(v * DEG).toFixed(2)}°`).join("  "));
+  if (s.latency_ms) add("tick latency", `p50 ${s.latency_ms.p50.toFixed(3)} ms, p99 ${s.latency_ms.p99.toFixed(3)} ms, max ${s.latency_ms.max.toFixed(3)} ms`);
+  if (s.counters) add("counters", fmt(s.counters, 0));
+  if (s.sink) add("sink", s.sink);
+  if (s.device && Object.keys(s.device).length) {
+    const d = s.device;
+    add("device flags", (d.device_flags || []).join(" ") || "—");
+    add("link", `sent ${fmt(d.setpoints_sent)}, accepted ${fmt(d.device_accepted)}, lost ${fmt(d.device_lost)}, CRC errors ${fmt(d.device_crc_errors)}, retries ${fmt(d.retries)}, reconnects ${fmt(d.reconnects)}`);
+  }
+  if (s.gains_in_use) add("gains in use", fmt(s.gains_in_use, 2));
+  if (s.view) add("view", `${s.view.clients} client(s), ${s.view.rows_dropped} rows dropped`);
+  const tb = $("status");
+  tb.textContent = "";
+  for (const [k, v] of rows) {
+    const tr = document.createElement("tr");
+    const a = document.createElement("td"); a.textContent = k;
+    const b = document.createElement("td"); b.textContent = v;
+    tr.append(a, b);
+    tb.append(tr);
+  }
+}
+
+// ------------------------------------------------------------------------------- stream
+function connect() {
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  const ws = new WebSocket(`${proto}://${location.host}/api/stream${TOKEN ? `?token=${encodeURIComponent(TOKEN)}` : ""}`);
+  ws.binaryType = "arraybuffer";
+  state.ws = ws;
+  ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill ok"; };
+  ws.onclose = () => {
+    $("conn").textContent = "offline"; $("conn").className = "pill off";
+    setTimeout(connect, 1000);
+  };
+  ws.onmessage = ev => {
+    if (typeof ev.data !== "string") {
+      if (state.viewer) state.viewer.handle_command_bytearray(new Uint8Array(ev.data));
+      return;
+    }
+    const m = JSON.parse(ev.data);
+    if (m.type === "hello") {
+      state.fields = m.fields;
+      state.idx = Object.fromEntries(m.fields.map((f, i) => [f, i]));
+      state.info = m.info;
+      state.limitDeg = m.info.limit_rad * DEG;
+      $("what").textContent = `${m.info.source || ""} → ${m.info.solver || ""} → ${m.info.sink || ""}`;
+      $("ramp").textContent = m.info.gain_ramp_per_s;
+      buildGains(m.info.gain_ranges);
+      if (m.info.mode === "replay") {  // a recording: nothing to control
+        for (const b of document.querySelectorAll("header .buttons button")) b.style.display = "none";
+        $("gains").closest(".panel").style.display = "none";
+        $("what").textContent = `replay of ${m.info.source}`;
+      }
+    } else if (m.type === "scene_ready") {
+      state.sceneReady = true;
+    } else if (m.type === "frame") {
+      state.frames += 1;
+      if (m.rows && state.fields) { addRows(m.rows); redraw(); }
+      if (m.scene && state.viewer) {
+        for (const [path, matrix] of m.scene) state.viewer.handle_command({ type: "set_transform", path, matrix: new Float32Array(matrix) });
+      }
+      showUsage(m.usage);
+      if (m.status) showStatus(m.status);
+      if (m.status && m.status.controls && state.frames % 15 === 1) syncGains(m.status.controls.gains);
+    }
+  };
+}
+
+function syncGains(g) {  // show what the server holds (another client may have moved a slider)
+  for (const [k, v] of Object.entries(g || {})) {
+    const inp = $(`gain-${k}`);
+    if (inp && document.activeElement !== inp) { inp.value = v; $(`gain-${k}-val`).textContent = `${Number(v).toFixed(2)}×`; }
+  }
+}
+
+// -------------------------------------------------------------------------------- start
+buildPlots();
+buildUsage();
+state.viewer = new MeshCat.Viewer($("scene"));
+connect();
