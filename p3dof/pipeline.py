@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .cueing import MotionCueing, Profile, load_profile
-from .exceptions import DeviceLostError, InvalidInputError, P3dofError
+from .exceptions import DeviceError, DeviceLostError, InvalidInputError, P3dofError
 from .kinematics import Platform
 from .limits import MotorLimits
 from .motor import StepperBank, StepperSettings
@@ -462,7 +462,12 @@ class Pipeline:
         self.counters["limit_violations"] += int(np.any(np.abs(cmd) > self.limits.position))
         self.counters["rate_violations"] += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
         self.commanded = cmd
-        act = self.sink.write(now, cmd, self.dt)
+        try:
+            act = self.sink.write(now, cmd, self.dt)
+        except DeviceError:
+            if not self._estopped:  # the e-stop landed between this tick's check and the write
+                raise
+            return
         self.actual = cmd.copy() if act is None else np.asarray(act, float)
         self.counters["ticks"] += 1
 

@@ -99,9 +99,14 @@ def _static_dir() -> Path:
 
 
 def _meshcat_js() -> Path:
-    import meshcat
+    """meshcat's viewer script, shipped in the installed ``meshcat`` package (found without
+    importing it: its import pulls in ZMQ and tornado)."""
+    import importlib.util
 
-    return Path(meshcat.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
+    spec = importlib.util.find_spec("meshcat")
+    if spec is None or spec.origin is None:
+        raise P3dofError("the 3-D view needs the meshcat package: pip install meshcat")
+    return Path(spec.origin).resolve().parent / "viewer" / "dist" / "main.min.js"
 
 
 class ViewServer:
