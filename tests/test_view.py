@@ -2,6 +2,7 @@
 policy over real HTTP/WebSocket on this machine, the terminal status line, the replays."""
 
 import asyncio
+import contextlib
 import io
 import json
 import math
@@ -187,7 +188,7 @@ def test_any_control_sequence_keeps_the_commands_in_limits(actions):
         while todo and todo[0][0] == k:
             _, what, g = todo.pop(0)
             was = ctl.estop
-            try:
+            with contextlib.suppress(p3dof.InvalidInputError):  # resume while e-stopped
                 {
                     "pause": ctl.pause,
                     "resume": ctl.resume,
@@ -196,8 +197,6 @@ def test_any_control_sequence_keeps_the_commands_in_limits(actions):
                     "reset": ctl.reset_estop,
                     "gains": lambda g=g: ctl.set_gains(master=g),
                 }[what]()
-            except p3dof.InvalidInputError:
-                pass  # resume while e-stopped
             if was and not ctl.estop:
                 resets.add(k)
         pipe.tick(k * pipe.dt)
@@ -407,11 +406,6 @@ def test_save_profile_keeps_comments_and_refuses_unwritable(tmp_path):
 
 
 # ---------------------------------------------------------------------------- terminal
-class _Src:
-    class stats:
-        accepted = 0
-
-
 def test_terminal_status_line_on_a_pty_and_in_a_log():
     pipe, ctl, _ = _pipe(T=3.0)
     master, slave = os.openpty()
