@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -335,6 +336,7 @@ class Pipeline:
         self.stream = stream
         self._next_notice = notice_interval
         self._rows: list[tuple[float, ...]] = []
+        self._stop_requested = threading.Event()
         self.controls = controls
         self.observers = list(observers)
         if controls is not None:
@@ -516,7 +518,7 @@ class Pipeline:
         k = 0
         interrupted = False
         try:
-            while duration is None or k * self.dt <= duration:
+            while (duration is None or k * self.dt <= duration) and not self._stop_requested.is_set():
                 due = wall0 + k * self.dt
                 now = time.monotonic()
                 if now < due:
@@ -542,6 +544,11 @@ class Pipeline:
         rep = self._report(time.monotonic() - wall0, k * self.dt)
         rep.summary.interrupted = interrupted
         return rep
+
+    def stop(self) -> None:
+        """Ask a running :meth:`run_realtime` (on another thread) to end: it parks (unless the
+        e-stop is latched) and returns its report, as after Ctrl-C."""
+        self._stop_requested.set()
 
     def _wait_notice(self, k: int) -> None:
         """Say so every ``notice_interval`` s while a live source has delivered nothing."""

@@ -272,6 +272,13 @@ class _Live:
     def stop(self):
         self.server.stop()
 
+    def stop_run(self):
+        """End the run now (e-stop: no parking wait) and the view."""
+        self.controls.press_estop()
+        self.pipe.stop()
+        self.thread.join(timeout=10)
+        self.server.stop()
+
     def base(self, host="127.0.0.1"):
         return f"http://{host}:{self.server.port}"
 
@@ -294,8 +301,7 @@ def live(tmp_path):
     lv = _Live(profile_path=tmp_path / "tuned.toml")
     time.sleep(0.5)
     yield lv
-    lv.controls.press_estop()  # end the run quickly: no parking wait
-    lv.stop()
+    lv.stop_run()
 
 
 def test_status_stream_and_controls_on_loopback(live):
@@ -373,8 +379,7 @@ def test_token_policy_on_a_non_loopback_bind():
             code, _ = _http("POST", lv.base(other) + "/api/estop", json={})
             assert code == 403  # off loopback, even the e-stop needs the token
     finally:
-        lv.controls.press_estop()
-        lv.stop()
+        lv.stop_run()
 
 
 def test_view_server_reports_a_busy_port():

@@ -326,7 +326,7 @@ class ViewServer:
 
     # ------------------------------------------------------------------------ handlers
     def _app(self) -> Any:
-        from aiohttp import web
+        from aiohttp import WSMsgType, web
 
         def forbidden(why: str) -> Any:
             return web.json_response({"ok": False, "error": why}, status=403)
@@ -387,9 +387,12 @@ class ViewServer:
                 await ws.send_bytes(cmd)
             await ws.send_str(_dumps({"type": "scene_ready"}))
             self._clients.add(ws)
+            may_stop = self._token_ok(request) or self._client_loopback(request)
             try:
-                async for _ in ws:  # the page sends nothing we need; controls are POSTs
-                    pass
+                async for msg in ws:  # the page sends one thing here: an e-stop (the fastest path)
+                    if msg.type == WSMsgType.TEXT and may_stop and _is_estop(msg.data):
+                        loop = asyncio.get_running_loop()
+                        await loop.run_in_executor(None, self.controls.press_estop)
             finally:
                 self._clients.discard(ws)
             return ws
@@ -518,6 +521,14 @@ class ViewServer:
             loop.call_soon_threadsafe(stop.set)
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+
+
+def _is_estop(text: str) -> bool:
+    try:
+        m = json.loads(text)
+    except ValueError:
+        return False
+    return isinstance(m, dict) and m.get("type") == "estop"
 
 
 def _axis_frac(v: float, lo: float, hi: float) -> float:

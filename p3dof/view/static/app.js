@@ -3,6 +3,9 @@
 "use strict";
 
 const WINDOW_S = 20;          // rolling plot window [s]
+const PLOT_DT_S = 0.02;       // plot resolution: at most 50 points per second per series
+const DRAW_MS = 50;           // plots and the 3-D view redraw at most 20 times a second
+const STATUS_MS = 250;        // the status table at most 4 times a second
 const DEG = 180 / Math.PI;
 const params = new URLSearchParams(location.search);
 const TOKEN = params.get("token") || "";
@@ -39,8 +42,14 @@ function note(text, bad) {
   while (ul.children.length > 40) ul.removeChild(ul.lastChild);
 }
 
-function estop() { post("/api/estop").then(j => j.ok && note("E-STOP latched")); }
-$("btn-estop").addEventListener("click", estop);
+function estop() {
+  // the open WebSocket first (no new connection to set up), the HTTP endpoint as well
+  state.estopAt = Date.now();
+  if (state.ws && state.ws.readyState === WebSocket.OPEN) state.ws.send(JSON.stringify({ type: "estop" }));
+  post("/api/estop").then(j => j.ok && note("E-STOP latched"));
+}
+$("btn-estop").addEventListener("pointerdown", estop);  // on press, not on release
+$("btn-estop").addEventListener("keydown", ev => { if (ev.key === "Enter" || ev.key === " ") estop(); });
 document.addEventListener("keydown", ev => { if (ev.key === "Escape") estop(); });
 $("btn-reset").addEventListener("click", () => post("/api/reset").then(j => j.ok && note("e-stop reset: paused")));
 $("btn-pause").addEventListener("click", () => post("/api/pause").then(j => j.ok && note("pause")));
@@ -131,6 +140,7 @@ function addRows(rows) {
       for (const p of state.plots) for (const d of p.data) d.length = 0;
       state.t.length = 0;
     }
+    if (state.t.length && t < state.t[state.t.length - 1] + PLOT_DT_S) continue;  // plot resolution
     state.t.push(t);
     for (const p of state.plots) {
       p.data[0].push(t);
@@ -148,6 +158,22 @@ function addRows(rows) {
 }
 
 function redraw() { for (const p of state.plots) p.u.setData(p.data); }
+
+// Drawing is paced by the browser (requestAnimationFrame) and capped at DRAW_MS: frames that
+// arrive faster only update the buffers, so a slow machine or phone keeps the page responsive.
+let lastDraw = 0, lastStatus = 0;
+function drawLoop(ts) {
+  requestAnimationFrame(drawLoop);
+  if (ts - lastDraw < DRAW_MS) return;
+  lastDraw = ts;
+  if (state.plotsDirty) { redraw(); state.plotsDirty = false; }
+  if (state.pendingScene && state.viewer) {
+    for (const [path, matrix] of state.pendingScene) state.viewer.handle_command({ type: "set_transform", path, matrix: new Float32Array(matrix) });
+    state.pendingScene = null;
+  }
+  if (state.pendingUsage) { showUsage(state.pendingUsage); state.pendingUsage = null; }
+  if (state.pendingStatus && ts - lastStatus >= STATUS_MS) { showStatus(state.pendingStatus); state.pendingStatus = null; lastStatus = ts; }
+}
 
 // ----------------------------------------------------------------------------- usage & status
 function buildUsage() {
@@ -262,12 +288,10 @@ function connect() {
       state.sceneReady = true;
     } else if (m.type === "frame") {
       state.frames += 1;
-      if (m.rows && state.fields) { addRows(m.rows); redraw(); }
-      if (m.scene && state.viewer) {
-        for (const [path, matrix] of m.scene) state.viewer.handle_command({ type: "set_transform", path, matrix: new Float32Array(matrix) });
-      }
-      showUsage(m.usage);
-      if (m.status) showStatus(m.status);
+      if (m.rows && state.fields) { addRows(m.rows); state.plotsDirty = true; }
+      if (m.scene) state.pendingScene = m.scene;
+      if (m.usage) state.pendingUsage = m.usage;
+      if (m.status) { state.pendingStatus = m.status; state.lastStatus = m.status; }
       if (m.status && m.status.controls && state.frames % 15 === 1) syncGains(m.status.controls.gains);
     }
   };
@@ -285,3 +309,4 @@ buildPlots();
 buildUsage();
 state.viewer = new MeshCat.Viewer($("scene"));
 connect();
+requestAnimationFrame(drawLoop);

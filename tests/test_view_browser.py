@@ -1,0 +1,232 @@
+"""The live view in a real browser: headless Chromium driven by selenium with Debian's
+chromium-driver (``.ci/run`` installs both; without them these tests skip, saying why)."""
+
+import io
+import math
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from p3dof.driver.device import DeviceSink
+from p3dof.driver.emulator import Emulator
+from p3dof.pipeline import ROW_FIELDS, Pipeline
+from p3dof.telemetry import open_source
+from tests.test_view import _Live
+
+webdriver = pytest.importorskip("selenium.webdriver")
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = shutil.which("chromedriver")
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None or DRIVER is None,
+    reason="needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)",
+)
+IDX = {n: i for i, n in enumerate(ROW_FIELDS)}
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    o = Options()
+    for a in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--disable-quic",
+        "--enable-unsafe-swiftshader",
+        "--use-angle=swiftshader",
+        "--window-size=1400,1000",
+    ):
+        o.add_argument(a)
+    o.binary_location = CHROMIUM
+    o.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    d = webdriver.Chrome(service=Service(DRIVER), options=o)
+    yield d
+    d.quit()
+
+
+@pytest.fixture(autouse=True)
+def _blank_page(request):
+    """Each test starts on an empty page with the console read out (no errors of the last page)."""
+    if "browser" in request.fixturenames:
+        b = request.getfixturevalue("browser")
+        b.get("about:blank")
+        b.get_log("browser")
+
+
+def _wait(cond, timeout=10.0, step=0.05):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = cond()
+        if v:
+            return v
+        time.sleep(step)
+    return cond()
+
+
+def _errors(browser):
+    return [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+
+
+def _not_blank(png: bytes) -> tuple[float, int]:
+    from PIL import Image
+
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), float)
+    colours = len(np.unique(a.reshape(-1, 3).astype(int) // 8, axis=0))
+    return float(a.std()), colours
+
+
+class _Rec:
+    def __init__(self):
+        self.rows = []
+
+    def __call__(self, pipe, row):
+        self.rows.append(row)
+
+
+def test_dashboard_loads_draws_and_updates(browser):
+    lv = _Live(duration=30.0)
+    try:
+        browser.get(lv.url)
+        assert _wait(lambda: browser.execute_script("return window.p3dofView.frames") > 20)
+        errors = _errors(browser)
+        assert not errors, errors
+        scene = browser.find_element("id", "scene")
+        std, colours = _not_blank(scene.screenshot_as_png)
+        assert std > 12 and colours > 40, (std, colours)  # a rendered rig, not an empty canvas
+        n1, t1 = browser.execute_script("const s = window.p3dofView; return [s.t.length, s.t[s.t.length - 1]]")
+        time.sleep(1.0)
+        n2, t2 = browser.execute_script("const s = window.p3dofView; return [s.t.length, s.t[s.t.length - 1]]")
+        assert t2 > t1 + 0.5 and n2 > n1  # the plots move with the session
+        assert browser.find_element("id", "mode").text == "driving"
+        status = browser.find_element("id", "status").text
+        assert "packets" in status and "tick latency" in status and "plate pose" in status
+    finally:
+        lv.stop_run()
+
+
+def test_estop_click_reaches_the_emulated_device_within_100_ms(browser):
+    with Emulator("tcp") as emu:
+        sink = DeviceSink(emu.url, grace=5.0)
+        lv = _Live(duration=30.0, sink=sink)
+        try:
+            browser.get(lv.url)
+            assert _wait(lambda: browser.execute_script("return window.p3dofView.frames") > 10)
+            assert _wait(lambda: max(abs(p) for p in emu.device.positions) > 50, timeout=10)  # it moves
+            button = browser.find_element("id", "btn-estop")
+            flipped = []
+
+            def watch():  # when the emulated device latches ESTOP, on the wall clock the page uses too
+                end = time.monotonic() + 10
+                while not emu.device.estop and time.monotonic() < end:
+                    time.sleep(0.0002)
+                flipped.append(time.time())
+
+            w = threading.Thread(target=watch)
+            w.start()
+            button.click()
+            w.join()
+            pressed = browser.execute_script("return window.p3dofView.estopAt") / 1000.0  # Date.now() [ms]
+            dt = flipped[0] - pressed
+            assert emu.device.estop and -0.01 < dt < 0.1, f"e-stop reached the device {dt * 1e3:.0f} ms after the press"
+            frozen = list(emu.device.positions)
+            time.sleep(0.3)
+            assert list(emu.device.positions) == frozen  # not a step more
+            assert _wait(lambda: "latched" in button.get_attribute("class"), timeout=3)
+            assert _wait(lambda: browser.find_element("id", "mode").text == "E-STOP", timeout=3)
+            assert lv.pipe.counters["estop_ticks"] > 0
+            # reset from the page: the device is re-armed, the platform stays paused
+            browser.find_element("id", "btn-reset").click()
+            assert _wait(lambda: not emu.device.estop, timeout=3)
+            assert _wait(lambda: browser.find_element("id", "mode").text == "paused", timeout=3)
+            assert not _errors(browser)
+        finally:
+            lv.stop_run()
+
+
+def test_intensity_slider_changes_the_commanded_motion(browser):
+    lv = _Live(duration=40.0)
+    rec = _Rec()
+    lv.pipe.observers.append(rec)
+    try:
+        browser.get(lv.url)
+        assert _wait(lambda: browser.find_elements("id", "gain-master"))
+        assert _wait(lambda: rec.rows and rec.rows[-1][0] > 2.0, timeout=10)
+        t_change = rec.rows[-1][0]
+        browser.execute_script(
+            "const s = document.getElementById('gain-master'); s.value = 0;"
+            "s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change'));"
+        )
+        assert _wait(lambda: lv.controls.gains.master == 0.0, timeout=3)
+        assert _wait(lambda: rec.rows[-1][0] > t_change + 10.0, timeout=20)
+    finally:
+        lv.stop_run()
+    # the same session without the slider, offline: the motors must move much less after the change
+    # (the gain ramps down in 2 s, the tilt follows within its 5 deg/s rate limit)
+    ref = Pipeline(open_source("sample"), rate=100).run_offline(duration=rec.rows[-1][0], progress=False)
+    live = np.array(rec.rows)
+    window = (live[:, 0] > t_change + 5.0) & (live[:, 0] < t_change + 10.0)
+    t = live[window, 0]
+    c0 = IDX["commanded1_rad"]
+    cmd_live = live[window, c0 : c0 + 3]
+    cmd_ref = np.array([np.interp(t, ref.t, ref.commanded[:, j]) for j in range(3)]).T
+    rms_live = float(np.sqrt(np.mean(np.square(cmd_live))))
+    rms_ref = float(np.sqrt(np.mean(np.square(cmd_ref))))
+    assert rms_ref > math.radians(3) and rms_live < 0.25 * rms_ref, (rms_live, rms_ref)
+    assert lv.pipe.counters["limit_violations"] == lv.pipe.counters["rate_violations"] == 0
+
+
+def test_replay_html_plays_offline(browser, tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "demo", "--duration", "5", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    browser.get(Path(tmp_path, "replay.html").resolve().as_uri())
+    assert _wait(lambda: browser.execute_script("return !!(window.p3dofReplay && window.p3dofReplay.animator)"))
+    t1 = browser.execute_script("return window.p3dofReplay.animator.mixer.time")
+    time.sleep(1.0)
+    t2 = browser.execute_script("return window.p3dofReplay.animator.mixer.time")
+    assert t2 > t1 + 0.3  # the animation clock advances
+    assert browser.execute_script("return window.p3dofReplay.animator.duration") == pytest.approx(5.0, abs=0.2)
+    std, colours = _not_blank(browser.get_screenshot_as_png())
+    assert std > 12 and colours > 40
+    assert not _errors(browser)
+
+
+def test_view_keeps_the_control_loop_timely(browser):
+    """With a browser attached, the 100 Hz loop still has no overruns and a p99 under its period."""
+    lv = _Live(duration=6.0)
+    try:
+        browser.get(lv.url)
+        lv.thread.join(timeout=30)
+    finally:
+        lv.stop()
+    s = lv.report.summary
+    assert s.overruns <= 2 and s.latency_ms_p99 < 10.0 and lv.server.frames_sent > 50, (s.overruns, s.latency_ms_p99)
+    assert math.isfinite(s.latency_ms_max)
+
+
+def test_pages_need_no_network(browser):
+    """Every script and style the page loads comes from the view server itself (no CDN)."""
+    lv = _Live(duration=10.0)
+    try:
+        browser.get(lv.url)
+        assert _wait(lambda: browser.execute_script("return window.p3dofView.frames") > 3)
+        urls = browser.execute_script("return performance.getEntriesByType('resource').map(e => e.name)")
+        assert urls and all(u.startswith(f"http://127.0.0.1:{lv.server.port}/") for u in urls), urls
+    finally:
+        lv.stop_run()
