@@ -103,6 +103,10 @@ class BenchReport:
     realtime_1khz: dict[str, dict[str, float]] = field(default_factory=dict)
     """Per backend, a 1 kHz real-time replay of the sample: ``duration_s``, ``ticks``,
     ``latency_ms_p50``/``p99``/``max`` and ``overruns`` (late ticks)."""
+    view_latency: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """The live view's cost to the control loop: the closed form at 100 Hz on the wall clock
+    ``without view``, ``view, no client`` and ``view + browser`` (headless Chromium on the page;
+    where Chromium is missing, a WebSocket client reading the stream instead, and said so)."""
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -151,6 +155,20 @@ class BenchReport:
                 lines.append(
                     f"| {name} | {r['ticks']:.0f} | {r['latency_ms_p50']:.2f} / {r['latency_ms_p99']:.2f} / "
                     f"{r['latency_ms_max']:.2f} | {r['overruns']:.0f} |"
+                )
+        if self.view_latency:
+            lines += [
+                "",
+                "| live view (closed form, 100 Hz) | ticks | latency p50 / p99 / max [ms] | overruns | frames sent |",
+                "|---|---|---|---|---|",
+            ]
+            for name, r in self.view_latency.items():
+                if "error" in r:
+                    lines.append(f"| {name} | not measured: {r['error']} | | | |")
+                    continue
+                lines.append(
+                    f"| {name} | {r['ticks']:.0f} | {r['latency_ms_p50']:.2f} / {r['latency_ms_p99']:.2f} / "
+                    f"{r['latency_ms_max']:.2f} | {r['overruns']:.0f} | {r.get('frames_sent', 0):.0f} |"
                 )
         return "\n".join(lines) + "\n"
 
@@ -402,6 +420,102 @@ def _realtime_1khz(solver: str, duration: float) -> dict[str, float]:
     }
 
 
+def _view_latency(duration: float) -> dict[str, dict[str, Any]]:
+    """Tick latency of a 100 Hz closed-form run of the sample without the view, with the view and
+    no client, and with a browser on the page (see :attr:`BenchReport.view_latency`)."""
+    from .pipeline import Pipeline
+    from .telemetry import open_source
+    from .view.controls import Controls
+    from .view.hub import ViewHub
+    from .view.server import ViewServer
+
+    def figures(rep: Any, extra: dict[str, Any]) -> dict[str, Any]:
+        s = rep.summary
+        return {
+            "ticks": float(s.samples),
+            "latency_ms_p50": s.latency_ms_p50,
+            "latency_ms_p99": s.latency_ms_p99,
+            "latency_ms_max": s.latency_ms_max,
+            "overruns": float(s.overruns),
+            **extra,
+        }
+
+    out: dict[str, dict[str, Any]] = {}
+    rep = Pipeline(open_source("sample"), record=False).run_realtime(duration=duration)
+    out["without view"] = figures(rep, {})
+    for mode in ("view, no client", "view + browser"):
+        ctl, hub = Controls(), ViewHub()
+        pipe = Pipeline(open_source("sample"), record=False, controls=ctl, observers=[hub])
+        hub.pipeline = pipe
+        server = ViewServer(hub, ctl, info={"mode": "live", "source": "sample", "solver": "closed-form"})
+        client: Any = None
+        try:
+            server.start()
+            label = mode
+            if mode == "view + browser":
+                client, kind = _attach_client(server.url)
+                label = mode if kind == "chromium" else "view + WebSocket client (no Chromium here)"
+            rep = pipe.run_realtime(duration=duration)
+            out[label] = figures(rep, {"frames_sent": float(server.frames_sent), "client": mode != "view, no client"})
+        except Exception as e:  # a missing browser or a busy port: say so in the table, never fail the bench
+            out[mode] = {"error": f"{type(e).__name__}: {e}"}
+        finally:
+            if client is not None:
+                client()
+            server.stop()
+    return out
+
+
+def _attach_client(url: str) -> tuple[Callable[[], None], str]:
+    """Open ``url`` in headless Chromium (selenium + chromium-driver) if available, else read its
+    stream with a WebSocket client thread. Returns (close function, "chromium" | "websocket")."""
+    import shutil
+
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver")
+    if chromium and driver:
+        try:
+            from selenium import webdriver
+            from selenium.webdriver.chrome.options import Options
+            from selenium.webdriver.chrome.service import Service
+
+            o = Options()
+            for a in (
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
+                "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--window-size=1400,1000",
+            ):  # fmt: skip
+                o.add_argument(a)
+            o.binary_location = chromium
+            d = webdriver.Chrome(service=Service(driver), options=o)
+            d.get(url)
+            return d.quit, "chromium"
+        except ImportError:
+            pass
+    import asyncio
+    import contextlib
+    import threading
+
+    import aiohttp
+
+    stop = threading.Event()
+
+    async def read() -> None:
+        async with aiohttp.ClientSession() as s, s.ws_connect(url.split("?")[0].rstrip("/") + "/api/stream") as ws:
+            while not stop.is_set():
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(ws.receive(), 0.5)
+
+    th = threading.Thread(target=lambda: asyncio.run(read()), daemon=True)
+    th.start()
+
+    def close() -> None:
+        stop.set()
+        th.join(timeout=5)
+
+    return close, "websocket"
+
+
 def machine_info() -> dict[str, Any]:
     import importlib.metadata as md
     import os
@@ -431,6 +545,7 @@ def run_bench(
     tick_duration: float | None = None,
     progress: Callable[[str], None] | None = None,
     realtime_duration: float | None = None,
+    view_duration: float | None = None,
 ) -> BenchReport:
     """Run the comparison (``quick``: fewer repetitions, under a minute on 2 cores)."""
     from .solving import load_solvers
@@ -475,6 +590,11 @@ def run_bench(
         for n in names:
             say(f"1 kHz real-time replay, {n}")
             realtime[n] = _realtime_1khz(n, rt_duration)
+    view_d = view_duration if view_duration is not None else (4.0 if quick else 10.0)
+    view = {}
+    if view_d > 0:
+        say("live view: tick latency with and without a browser")
+        view = _view_latency(view_d)
     by = {s.solver: s for s in runs}
     ratios: dict[str, float] = {
         "inverse_over_bare_ik": float(inv / bare),
@@ -501,6 +621,7 @@ def run_bench(
         pipeline_tick_us=ticks,
         ratios=ratios,
         realtime_1khz=realtime,
+        view_latency=view,
     )
 
 

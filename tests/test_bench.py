@@ -32,6 +32,7 @@ def test_small_bench_report_is_complete(tmp_path):
         n_step=60,
         tick_duration=0.5,
         realtime_duration=0.2,
+        view_duration=1.0,
     )
     assert [s.solver for s in r.solvers] == ["closed-form", "pinocchio-qp"]
     for s in r.solvers:
@@ -46,6 +47,12 @@ def test_small_bench_report_is_complete(tmp_path):
     md = r.markdown()
     assert "| closed-form |" in md and "| ratio | measured | target |" in md
     assert "| 1 kHz real-time replay |" in md
+    # the view's cost: measured without it, with it and no client, and with a client on the page
+    assert "without view" in r.view_latency and "view, no client" in r.view_latency
+    assert len(r.view_latency) == 3 and all("error" not in v for v in r.view_latency.values()), r.view_latency
+    attached = next(v for k, v in r.view_latency.items() if k.startswith("view +"))
+    assert attached["ticks"] >= 80 and attached["frames_sent"] > 10 and attached["latency_ms_p99"] > 0
+    assert "| live view (closed form, 100 Hz) |" in md
     d = json.loads(json.dumps(r.as_dict()))
     assert d["machine"]["versions"]["numpy"] and d["baselines"]["bare_ik_us"] > 0
     assert d["targets"]["closed_form_step_over_bare_ik"] == "<= 5" and set(d["targets"]) <= set(d["ratios"])
