@@ -104,44 +104,89 @@ def draw_platform(
 
 @dataclass(frozen=True)
 class ReferenceCheck:
-    """One reference pose in the scene: its name and the largest distance [m] between p3dof's C_n
-    (closed-form IK of the reference plate pose) and MuJoCo's reference C_n."""
+    """One reference pose in the scene: its name, the largest distance [m] between p3dof's C_n
+    (closed-form IK of the reference plate pose) and MuJoCo's reference C_n, and where it stands in
+    the scene (``offset_m``, x, y, z [m])."""
 
     name: str
     max_dC_m: float
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "max_dC_m": self.max_dC_m}
+        return {"name": self.name, "max_dC_m": self.max_dC_m, "offset_m": list(self.offset_m)}
 
 
 def reference_scene(
-    vis: Any = None, platform: Platform | None = None, spacing: float = 0.85, refs: list[Any] | None = None
+    vis: Any = None, platform: Platform | None = None, spacing: float | None = None, refs: list[Any] | None = None
 ) -> tuple[Any, list[ReferenceCheck]]:
-    """Draw reference poses in a grid (default: the shipped Table I ones; for another geometry pass
-    ``reference.generate(geometry)``); return (visualizer, one :class:`ReferenceCheck` each)."""
+    """Draw reference poses side by side in one row, each labelled with its name and motor angles
+    (default: the shipped Table I poses; for another geometry pass ``reference.generate(geometry)``);
+    return (visualizer, one :class:`ReferenceCheck` each).
+
+    The row runs along y with ``spacing`` [m] between rigs (default: the rig's footprint plus 15 cm,
+    so no rig overlaps another) and the camera looks at it from the front and above: none hides
+    another."""
     meshcat, g, tf = _meshcat()
     from . import reference
 
     platform = platform or Platform()
+    geo = platform.geometry
+    if spacing is None:
+        spacing = 2.0 * (geo.R + geo.l1 + 0.08) + 0.15
     if vis is None:
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat announces its URL on stdout
             vis = meshcat.Visualizer()
     refs = reference.load() if refs is None else refs
-    cols = 4
     rows: list[ReferenceCheck] = []
+    n = len(refs)
+    top = geo.home_height + 0.72  # above the seat back
     for i, ref in enumerate(refs):
-        off = np.array([-(i // cols) * spacing, (i % cols - (cols - 1) / 2) * spacing, 0.0])
+        off = np.array([0.0, (i - (n - 1) / 2) * spacing, 0.0])  # left to right as the camera sees them
         sol = platform.inverse(ref.pose.target)
         node = vis["references"][ref.name]
         draw_platform(node["p3dof"], platform, sol.motor_angles, sol.knee_angles, sol.pose, off)
-        for n in range(3):
-            node["cad"][f"C{n + 1}"].set_object(g.Sphere(0.03), g.MeshLambertMaterial(color=_COLORS["ref"]))
-            node["cad"][f"C{n + 1}"].set_transform(tf.translation_matrix(off + ref.ball_points[n]))
-        rows.append(ReferenceCheck(ref.name, float(np.max(np.linalg.norm(sol.ball_points - ref.ball_points, axis=1)))))
-    # meshcat's camera lives in a y-up frame: position (x, height, -y)
-    vis["/Cameras/default/rotated/<object>"].set_property("position", [1.3, 1.5, 0.0])
+        for k in range(3):
+            node["cad"][f"C{k + 1}"].set_object(g.Sphere(0.03), g.MeshLambertMaterial(color=_COLORS["ref"]))
+            node["cad"][f"C{k + 1}"].set_transform(tf.translation_matrix(off + ref.ball_points[k]))
+        motors = " ".join(f"{math.degrees(a):+.1f}" for a in sol.motor_angles)
+        # square cards (the text texture is square) facing the camera (+x), above the seat
+        for j, (text, size) in enumerate(((ref.name, 0.6), (f"motors {motors} deg", 0.6))):
+            label = node["label"][str(j)]
+            label.set_object(g.Box([0.002, size, size]), _text_material(g, text))
+            # the canvas texture runs along the card's local z: turn the card so it reads horizontally
+            label.set_transform(
+                tf.translation_matrix(off + np.array([0.0, 0.0, top - j * 0.15]))
+                @ tf.rotation_matrix(math.pi / 2, [1, 0, 0])
+            )
+        rows.append(
+            ReferenceCheck(
+                ref.name, float(np.max(np.linalg.norm(sol.ball_points - ref.ball_points, axis=1))), tuple(off.tolist())
+            )
+        )
+    # meshcat's camera lives in a y-up frame: position (x, height, -y); from the front, above
+    width = (n - 1) * spacing + spacing
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.42 * width + 0.2, 0.16 * width + 0.3, 0.0])
     vis["/Grid"].set_property("visible", False)
+    vis["/Axes"].set_property("visible", False)
     return vis, rows
+
+
+def _text_material(g: Any, text: str) -> Any:
+    """A material showing ``text`` (meshcat's canvas "_text" texture) on a light card."""
+    tex = g.GenericTexture({"type": "_text", "text": text, "font_size": 40, "font_face": "sans-serif"})
+    return g.MeshBasicMaterial(color=0xFFFFFF, map=tex, transparent=True, depthWrite=False, side=0)
+
+
+def static_page(vis: Any, title: str) -> str:
+    """The visualizer's scene as one self-contained HTML page with ``title``."""
+    html = str(vis.static_html())
+    safe = title.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    if "<title>" in html:
+        head, rest = html.split("<title>", 1)
+        html = head + f"<title>{safe}</title>" + rest.split("</title>", 1)[1]
+    else:
+        html = html.replace("<head>", f"<head><title>{safe}</title>", 1)
+    return html
 
 
 def chromium_path() -> str | None:

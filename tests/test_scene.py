@@ -1,5 +1,6 @@
 """The meshcat reference-pose scene, rendered by a real browser (headless Chromium)."""
 
+import itertools
 import json
 
 import pytest
@@ -16,6 +17,12 @@ def test_scene_html_and_agreement(tmp_path, capsys):
     assert len(d["poses"]) == 8 and d["max_dC_m"] < 1e-9
     html = (tmp_path / "reference_poses.html").read_text()
     assert len(html) > 100_000 and "<html" in html.lower()
+    assert "<title>p3dof reference poses" in html and "<title>MeshCat" not in html
+    # one row, left to right, no rig within another's footprint (none hides another from the front)
+    ys = [p["offset_m"][1] for p in d["poses"]]
+    foot = 2 * (0.28133 + 0.090)
+    assert ys == sorted(ys) and min(b - a for a, b in itertools.pairwise(ys)) > foot
+    assert d["poses"][0]["name"] == "home"
 
 
 def test_browser_renders_the_scene(tmp_path, capsys):

@@ -22,7 +22,7 @@ def cmd_scene(args: argparse.Namespace) -> int:
     vis, rows = scene.reference_scene(platform=Platform(g), refs=refs)
     try:
         html = out / "reference_poses.html"
-        html.write_text(vis.static_html())
+        html.write_text(scene.static_page(vis, "p3dof reference poses: p3dof closed form (links) vs MuJoCo (red C_n)"))
     finally:
         scene.close(vis)
     res: dict[str, Any] = {
