@@ -423,9 +423,9 @@ def _realtime_1khz(solver: str, duration: float) -> dict[str, float]:
 def _view_latency(duration: float) -> dict[str, dict[str, Any]]:
     """Tick latency of a 100 Hz closed-form run of the sample without the view, with the view and
     no client, and with a browser on the page (see :attr:`BenchReport.view_latency`)."""
+    from .controls import Controls
     from .pipeline import Pipeline
     from .telemetry import open_source
-    from .view.controls import Controls
     from .view.hub import ViewHub
     from .view.server import ViewServer
 

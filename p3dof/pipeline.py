@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .controls import Controls, Gains
 from .cueing import MotionCueing, Profile, load_profile
 from .exceptions import DeviceError, DeviceLostError, InvalidInputError, P3dofError
 from .kinematics import Platform
@@ -34,7 +35,6 @@ from .sinks import SimulatedMotors, Sink
 from .telemetry.base import Source
 from .telemetry.sample import GameState, TelemetrySample
 from .values import Target
-from .view.controls import Controls, Gains
 from .workspace import WorkspaceLimiter
 
 log = logging.getLogger("p3dof.pipeline")
@@ -267,7 +267,7 @@ class Pipeline:
         ramp_time: On every start and resume (after a pause or telemetry loss) the target eases from
             the park pose to the live cue over this long [s] (smoothstep; 0 disables); a pause eases
             it out over the same time.
-        controls: Live controls (:class:`p3dof.view.controls.Controls`: pause, park, e-stop,
+        controls: Live controls (:class:`p3dof.controls.Controls`: pause, park, e-stop,
             gains), read once per tick; their e-stop reaches the sink at once.
         observers: Called after every tick with ``(pipeline, row)`` (``row``: the tick's values in
             the order of :data:`ROW_FIELDS`); they must return quickly (the web view appends to a

@@ -183,10 +183,13 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "cueing": 5,
     "motor": 5,
     "sinks": 5,
+    "controls": 5,
     "driver": 6,
     "pipeline": 7,
     "viz": 8,
     "scene": 8,
+    "view": 8,
+    "bench": 8,
     "cli": 9,
 }
 

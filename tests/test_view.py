@@ -18,10 +18,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import p3dof
+from p3dof.controls import GAIN_RAMP_PER_S, Controls
 from p3dof.cueing import load_profile, save_profile
 from p3dof.pipeline import ROW_FIELDS, Pipeline
 from p3dof.telemetry import GameState, ReplaySource, TelemetrySample, open_source
-from p3dof.view.controls import GAIN_RAMP_PER_S, Controls
 from p3dof.view.hub import ViewHub
 from p3dof.view.replay import RunReplay, read_motors_csv, write_replay_html
 from p3dof.view.server import ViewServer, parse_view_address

@@ -105,7 +105,7 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
     controls = hub = status_line = server = None
     observers: list[Any] = []
     if view_addr is not None:
-        from ..view.controls import Controls
+        from ..controls import Controls
         from ..view.hub import ViewHub
 
         controls, hub = Controls(), ViewHub()
@@ -231,7 +231,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Replay a recorded run directory (its motors.csv) in the live view."""
-    from ..view.controls import Controls
+    from ..controls import Controls
     from ..view.hub import ViewHub
     from ..view.replay import RunReplay
     from ..view.server import ViewServer

@@ -1,6 +1,7 @@
 """The live view: a web dashboard (3-D rig, plots, status, controls) beside a running pipeline.
 
-* :mod:`p3dof.view.controls` — pause, park, e-stop, live gains (what the buttons and sliders change);
+* :mod:`p3dof.controls` — pause, park, e-stop, live gains (what the buttons and sliders change; the
+  pipeline reads them, so they live below it);
 * :mod:`p3dof.view.hub` — the bridge between the control loop and the web server (a bounded queue of
   tick rows, read by the server at its own rate);
 * :mod:`p3dof.view.scene3d` — the rig's URDF visuals for meshcat, posed from the motor angles;
@@ -8,6 +9,6 @@
   WebSocket and the control endpoints (``docs/view-api.md``).
 """
 
-from .controls import GAIN_RANGES, Controls, Gains
+from ..controls import GAIN_RANGES, Controls, Gains
 
 __all__ = ["GAIN_RANGES", "Controls", "Gains"]

@@ -41,9 +41,9 @@ from typing import Any
 
 import numpy as np
 
+from ..controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
 from ..exceptions import InvalidInputError, P3dofError
 from ..values import Target
-from .controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
 from .hub import ViewHub
 
 log = logging.getLogger("p3dof.view")
@@ -114,7 +114,7 @@ class ViewServer:
 
     Args:
         hub: The pipeline's :class:`~p3dof.view.hub.ViewHub` observer.
-        controls: The pipeline's :class:`~p3dof.view.controls.Controls`.
+        controls: The pipeline's :class:`~p3dof.controls.Controls`.
         address: Where to listen.
         token: Required token; default: generated when ``address`` is not loopback, none otherwise.
         platform: The rig's kinematics (3-D view, workspace usage); default Table I.

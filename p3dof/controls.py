@@ -1,7 +1,8 @@
 """Live controls of a running pipeline: pause/resume, park, e-stop (latched), intensity and gains.
 
-The web view (or any other thread) writes requests into a :class:`Controls`; the control loop reads
-it once per tick (plain attribute reads, no lock on the fast path) and applies it:
+The web view (:mod:`p3dof.view`, or any other thread, e.g. a hardware button) writes requests
+into a :class:`Controls`; the control loop reads it once per tick (plain attribute reads, no lock
+on the fast path) and applies it:
 
 * **pause** eases the cue out to the park pose over the pipeline's ``ramp_time`` (smoothstep);
   **resume** eases it back in; **park** goes to the park pose within the motor limits at once
@@ -22,7 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..exceptions import InvalidInputError
+from .exceptions import InvalidInputError
 
 __all__ = ["GAIN_RAMP_PER_S", "GAIN_RANGES", "Controls", "Gains"]
 
