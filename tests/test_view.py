@@ -495,3 +495,43 @@ def test_view_command_replays_a_run_and_refuses_bad_recordings(tmp_path):
         timeout=60,
     )
     assert r.returncode == 0 and "view: http://127.0.0.1:" in r.stderr and "Traceback" not in r.stderr
+
+
+_json = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=20),
+    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=10), c, max_size=4),
+    max_leaves=12,
+)
+
+
+@pytest.fixture(scope="module")
+def idle_view(tmp_path_factory):
+    """A view beside a pipeline that is not running (the server and controls are real)."""
+    ctl, hub = Controls(), ViewHub()
+    pipe = Pipeline(open_source("sample"), controls=ctl, observers=[hub])
+    hub.pipeline = pipe
+    srv = ViewServer(hub, ctl, profile_path=tmp_path_factory.mktemp("p") / "p.toml")
+    srv.start()
+    yield srv, ctl
+    srv.stop()
+
+
+@given(
+    path=st.sampled_from(["gains", "pause", "resume", "park", "reset", "profile", "estop", "nope"]),
+    body=_json,
+    raw=st.binary(max_size=40),
+    use_raw=st.booleans(),
+)
+@settings(max_examples=60, deadline=None)
+def test_control_endpoints_never_fail_on_bad_bodies(idle_view, path, body, raw, use_raw):
+    srv, ctl = idle_view
+    url = f"http://127.0.0.1:{srv.port}/api/{path}"
+    if use_raw:
+        code, out = _http("POST", url, data=raw, headers={"Content-Type": "application/json"})
+    else:
+        code, out = _http("POST", url, data=json.dumps(body), headers={"Content-Type": "application/json"})
+    assert code in (200, 400, 404, 405), (code, out)
+    g = ctl.gains.as_dict()
+    assert all(math.isfinite(v) and 0 <= v <= 2 for v in g.values()) and g["master"] <= 1.5
+    if ctl.estop:
+        ctl.reset_estop()
