@@ -479,12 +479,10 @@ def _attach_client(url: str) -> tuple[Callable[[], None], str]:
             from selenium.webdriver.chrome.options import Options
             from selenium.webdriver.chrome.service import Service
 
+            from .scene import CHROMIUM_HEADLESS_FLAGS
+
             o = Options()
-            for a in (
-                "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic",
-                "--enable-unsafe-swiftshader", "--use-angle=swiftshader", "--window-size=1400,1000",
-            ):  # fmt: skip
+            for a in (*CHROMIUM_HEADLESS_FLAGS, "--window-size=1400,1000"):
                 o.add_argument(a)
             o.binary_location = chromium
             d = webdriver.Chrome(service=Service(driver), options=o)

@@ -164,14 +164,11 @@ class Platform:
             return np.asarray(previous.motor_angles, float), np.asarray(previous.knee_angles, float)
         return _finite_vec("previous", previous), None
 
-    def _solve_scalar(self, heave: float, roll: float, pitch: float) -> tuple[Any, ...]:
-        """The closed form for one pose in plain floats, both branches (the operations of
-        :meth:`_plate_batch` and :meth:`_legs_batch`; without numpy a single pose is several times
-        faster).
-
-        Returns x, y, z, yaw, C (3 tuples), ratio (3), and per leg the two branches
-        ``(t1_home, t1_alt, t2_home, t2_alt)`` (3 tuples)."""
-        R, l1, l1sq, l2sq, twol1 = self._scalar_consts
+    def _plate_scalar(
+        self, heave: float, roll: float, pitch: float
+    ) -> tuple[float, float, float, float, list[tuple[float, float, float]]]:
+        """Step 1 of the closed form for one pose in plain floats: parasitic x, y, plate height z,
+        yaw and the ball points relative to the plate centre, Q_n (world axes), one tuple per leg."""
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         q = []
         sa = sb = 0.0
@@ -194,6 +191,17 @@ class Platform:
         x *= -2.0 / 3.0
         y *= -2.0 / 3.0
         z = heave + self.home_height
+        return x, y, z, yaw, Q
+
+    def _solve_scalar(self, heave: float, roll: float, pitch: float) -> tuple[Any, ...]:
+        """The closed form for one pose in plain floats, both branches (the operations of
+        :meth:`_plate_batch` and :meth:`_legs_batch`; without numpy a single pose is several times
+        faster).
+
+        Returns x, y, z, yaw, C (3 tuples), ratio (3), and per leg the two branches
+        ``(t1_home, t1_alt, t2_home, t2_alt)`` (3 tuples)."""
+        R, l1, l1sq, l2sq, twol1 = self._scalar_consts
+        x, y, z, yaw, Q = self._plate_scalar(heave, roll, pitch)
         C = []
         ratio = []
         legs = []
@@ -329,28 +337,7 @@ class Platform:
         if not (math.isfinite(heave) and math.isfinite(roll) and math.isfinite(pitch)):
             return False
         R, _, l1sq, l2sq, twol1 = self._scalar_consts
-        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-        q = []
-        sa = sb = 0.0
-        for (cx, cy), (ux, uy) in self._cu:
-            qx = cx * cp + cy * sr * sp
-            qy = cy * cr
-            sa += ux * qx + uy * qy
-            sb += -uy * qx + ux * qy
-            q.append((qx, qy, -cx * sp + cy * sr * cp))
-        yaw = math.atan2(-sb, sa)
-        cyw, syw = math.cos(yaw), math.sin(yaw)
-        Q = []
-        x = y = 0.0
-        for (qx, qy, qz), (ux, uy) in zip(q, self._uxy):
-            Qx, Qy = cyw * qx - syw * qy, syw * qx + cyw * qy
-            t = -uy * Qx + ux * Qy
-            x += -uy * t
-            y += ux * t
-            Q.append((Qx, Qy, qz))
-        x *= -2.0 / 3.0
-        y *= -2.0 / 3.0
-        z = heave + self.home_height
+        x, y, z, _yaw, Q = self._plate_scalar(heave, roll, pitch)
         lim = self.geometry.motor_limit + LIMIT_TOLERANCE
         for (Qx, Qy, qz), (ux, uy) in zip(Q, self._uxy):
             Cz = z + qz

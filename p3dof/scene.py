@@ -27,7 +27,14 @@ from numpy.typing import ArrayLike
 from .kinematics import Platform
 from .values import Pose
 
-__all__ = ["ReferenceCheck", "chromium_path", "draw_platform", "reference_scene", "screenshot"]
+__all__ = [
+    "CHROMIUM_HEADLESS_FLAGS",
+    "ReferenceCheck",
+    "chromium_path",
+    "draw_platform",
+    "reference_scene",
+    "screenshot",
+]
 
 _COLORS = {"steel": 0x9A9AA5, "rod": 0xD0D0D6, "plate": 0x3F5A8C, "base": 0x555555, "ref": 0xE0202A, "motor": 0x222222}
 
@@ -189,6 +196,22 @@ def static_page(vis: Any, title: str) -> str:
     return html
 
 
+CHROMIUM_HEADLESS_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+)
+"""How p3dof starts Chromium for screenshots and browser tests: headless, software WebGL, and none
+of the background connections a closed network refuses."""
+
+
 def chromium_path() -> str | None:
     for name in ("chromium", "chromium-browser", "google-chrome"):
         p = shutil.which(name)
@@ -210,17 +233,8 @@ def screenshot(html: str | Path, png: str | Path, size: tuple[int, int] = (1200,
     with tempfile.TemporaryDirectory() as prof:
         cmd = [
             exe,
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--no-first-run",
-            "--disable-quic",
+            *CHROMIUM_HEADLESS_FLAGS,
             f"--user-data-dir={prof}",
-            "--enable-unsafe-swiftshader",
-            "--use-angle=swiftshader",
             f"--virtual-time-budget={budget_ms}",
             f"--screenshot={png}",
             f"--window-size={size[0]},{size[1]}",

@@ -16,6 +16,7 @@ import pytest
 from p3dof.driver.device import DeviceSink
 from p3dof.driver.emulator import Emulator
 from p3dof.pipeline import ROW_FIELDS, Pipeline
+from p3dof.scene import CHROMIUM_HEADLESS_FLAGS
 from p3dof.telemetry import open_source
 from tests.test_view import _Live
 
@@ -35,19 +36,7 @@ def browser():
     from selenium.webdriver.chrome.service import Service
 
     o = Options()
-    for a in (
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
-        "--disable-quic",
-        "--enable-unsafe-swiftshader",
-        "--use-angle=swiftshader",
-        "--window-size=1400,1000",
-    ):
+    for a in (*CHROMIUM_HEADLESS_FLAGS, "--window-size=1400,1000"):
         o.add_argument(a)
     o.binary_location = CHROMIUM
     o.set_capability("goog:loggingPrefs", {"browser": "ALL"})
