@@ -75,6 +75,29 @@ def _check_commands(py: Path, work: Path) -> None:
     sc = json.loads(run(p3, "scene", "--out", "scene", "--json").stdout)
     assert len(sc["poses"]) == 8 and sc["max_dC_m"] < 1e-9
     assert (work / "scene" / "reference_poses.html").stat().st_size > 10_000
+    assert (work / "demo" / "replay.html").stat().st_size > 500_000  # meshcat's viewer inlined
+    # the live view serves its page and assets from the installed wheel
+    view = subprocess.Popen(
+        [p3, "view", "demo", "--view", "0", "--duration", "20"], cwd=work, env=env, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        url = None
+        assert view.stderr is not None
+        for line in view.stderr:
+            if "view: http://" in line:
+                url = line.split("view: ", 1)[1].split()[0]
+                break
+        assert url, "no URL printed"
+        import urllib.request
+
+        for path in ("", "static/app.js", "static/vendor/uPlot.iife.min.js", "static/meshcat/main.min.js"):
+            with urllib.request.urlopen(url + path, timeout=10) as resp:
+                assert resp.status == 200 and len(resp.read()) > 1000, path
+        with urllib.request.urlopen(url + "api/status", timeout=10) as resp:
+            assert json.loads(resp.read())["info"]["mode"] == "replay"
+    finally:
+        view.terminate()
+        view.wait(timeout=10)
     r = run(str(py), "-m", "p3dof", "--version")
     assert "p3dof" in r.stdout
 
@@ -90,6 +113,10 @@ def test_wheel_contents(wheel):
         "p3dof/data/default_profile.toml",
         "p3dof/py.typed",
         "solvers/py.typed",
+        "p3dof/view/static/index.html",
+        "p3dof/view/static/app.js",
+        "p3dof/view/static/vendor/uPlot.iife.min.js",
+        "p3dof/view/static/vendor/uPlot.LICENSE",
     ):
         assert f in names, f
     meta = zipfile.ZipFile(wheel).read(next(n for n in names if n.endswith("METADATA"))).decode()
