@@ -108,6 +108,17 @@ SINKS: Registry[type[Sink]] = Registry("sink")
 SINKS.add("simulated", "p3dof.sinks:SimulatedMotors", help="stepper model (no hardware)")
 SINKS.add("csv", "p3dof.sinks:CsvSink", help="commands to a CSV file")
 SINKS.add("device", "p3dof.driver.device:DeviceSink", ("serial",), "p3dof controller over serial/pyserial URL")
+SINKS.add(
+    "serial-string",
+    "p3dof.controllers.strings:SerialStringSink",
+    ("serial",),
+    "serial-string:///dev/ttyUSB0?format=<A{m1:0-1023}>...: FlyPT/SimTools-style strings over serial",
+)
+SINKS.add(
+    "udp-string",
+    "p3dof.controllers.strings:UdpStringSink",
+    help="udp-string://HOST:PORT?format=...: FlyPT/SimTools-style strings over UDP",
+)
 
 
 def create_sink(name: str, *args: Any, **kwargs: Any) -> Sink:

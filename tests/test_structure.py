@@ -185,6 +185,7 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "sinks": 5,
     "controls": 5,
     "driver": 6,
+    "controllers": 6,
     "pipeline": 7,
     "viz": 8,
     "scene": 8,

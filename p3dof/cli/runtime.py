@@ -1,9 +1,10 @@
-"""Runtime commands: ``demo``, ``run``, ``view``, ``record``, ``fake-ac``."""
+"""Runtime commands: ``demo``, ``run``, ``view``, ``record``, ``fake-game``, ``fake-ac``."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -95,7 +96,10 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
     if args.device == "rig" and not device:
         raise InvalidInputError("--device", "rig", "the rig file has no [link] port; give --device URL")
     sink: Sink
-    if device:
+    scheme = device.split("://", 1)[0] if device and "://" in device else ""
+    if scheme in ("serial-string", "udp-string"):  # controllers that read output strings
+        sink = create_sink(scheme, device, rig=rig)
+    elif device:
         grace = args.device_grace if args.device_grace is not None else rig.link.grace
         sink = create_sink("device", device, grace=grace, rig=rig)
     else:  # without a rig file: the paper-like stepper model (slower than the command limits)
@@ -295,6 +299,35 @@ def cmd_fake_ac(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_fake_game(args: argparse.Namespace) -> int:
+    """Stream the bundled session in a game's UDP format (``ac``: the fake AC server)."""
+    from ..telemetry.fake import FAKE_GAMES, FakeUdpSender
+
+    if args.game == "ac":
+        args.port = 9996 if args.port is None else args.port
+        return cmd_fake_ac(args)
+    if args.layout is not None and args.game != "generic-udp":
+        raise InvalidInputError("--layout", args.layout, "only for generic-udp")
+    sender = FakeUdpSender(args.game, args.host, args.port, rate=args.rate, layout=args.layout)
+    print(
+        f"fake {FAKE_GAMES[args.game].what}: the bundled session at {args.rate:g} Hz to UDP "
+        f"{sender.host}:{sender.port}; receive it with:",
+        flush=True,
+    )
+    print(f"  p3dof run --source '{sender.url}'", flush=True)
+    sender.start()
+    try:
+        end = time.monotonic() + (args.duration if args.duration else math.inf)
+        while time.monotonic() < end:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sender.stop()
+    say(f"sent {sender.sent} packets")
+    return EXIT_OK
+
+
 def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
     from ..telemetry import SOURCES
 
@@ -316,7 +349,8 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
         metavar="URL",
         nargs="?",
         const="rig",
-        help="send to a device (serial path, socket://HOST:PORT, loop://); --device alone: the rig's [link] port",
+        help="send to a device (serial path, socket://HOST:PORT, loop://), or to a controller that reads output "
+        "strings (serial-string://PORT?format=..., udp-string://HOST:PORT?format=...); --device alone: the rig's [link] port",
     )
     p.add_argument(
         "--device-grace",
@@ -402,6 +436,21 @@ def add_parsers(sub: Any) -> None:
         "--allow-empty", action="store_true", help=f"exit 0 even if nothing arrived (else {EXIT_NO_TELEMETRY})"
     )
     p.set_defaults(func=cmd_record)
+
+    from ..telemetry.fake import FAKE_GAMES
+
+    p = sub.add_parser(
+        "fake-game", help="stream the bundled session in a game's own UDP format (try run --source without the game)"
+    )
+    p.add_argument("game", choices=["ac", *FAKE_GAMES], help="which game's format")
+    p.add_argument("--host", default="127.0.0.1", help="where to send (ac: where to listen); default 127.0.0.1")
+    p.add_argument("--port", type=port, metavar="PORT", help="UDP port (default: the game's own)")
+    p.add_argument("--rate", type=ranged(1.0, 1000.0, "Hz"), default=100.0, metavar="HZ", help="packet rate [Hz]")
+    p.add_argument(
+        "--layout", metavar="QUERY", help="generic-udp only: the layout, e.g. 'fields=t,ax,ay&scale=1,0.102,0.102'"
+    )
+    p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.set_defaults(func=cmd_fake_game)
 
     p = sub.add_parser("fake-ac", help="a fake Assetto Corsa UDP telemetry server (replays the bundled session)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")

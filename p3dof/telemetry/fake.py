@@ -1,0 +1,178 @@
+"""``p3dof fake-game NAME``: stream the bundled session in a game's own UDP format, so anyone can try
+``p3dof run --source ...`` without the game.
+
+Each fake is the inverse of the source's decoder, written from the same published layout (the
+tests decode what the fakes send): Forza Data Out (Sled), OutSim (LFS/BeamNG), and the generic
+layout. Assetto Corsa answers a handshake first and has its own server
+(:class:`p3dof.telemetry.fake_ac.FakeACServer`).
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from ..exceptions import InvalidInputError
+from .generic import encode_generic, parse_layout
+from .replay import SAMPLE_PATH, read_recording
+from .sample import GameState, TelemetrySample
+
+__all__ = ["FAKE_GAMES", "FakeGame", "FakeUdpSender"]
+
+
+def _forza(s: TelemetrySample) -> bytes:
+    from .forza import encode_forza
+
+    ax, ay, az = s.accel
+    wx, wy, wz = s.angular_velocity
+    roll, pitch, yaw = s.orientation
+    # ISO (x fwd, y left, z up) -> Forza (X right, Y up, Z forward; left-handed): the decoder's inverse
+    return encode_forza(
+        ts_ms=round(s.t * 1000),
+        accel_xyz=(-ay, az, ax),
+        velocity_xyz=(0.0, 0.0, s.speed),
+        angvel_xyz=(wy, -wz, -wx),
+        ypr=(yaw, pitch, roll),
+        race_on=s.state == GameState.DRIVING,
+    )
+
+
+def _outsim(s: TelemetrySample) -> bytes:
+    from .outsim import encode_outsim
+
+    h = s.orientation[2]
+    fwd = (-math.sin(h), math.cos(h))  # car forward and left in (east, north), as the decoder has them
+    left = (-math.cos(h), -math.sin(h))
+
+    def world(v: tuple[float, float, float]) -> tuple[float, float, float]:
+        return (v[0] * fwd[0] + v[1] * left[0], v[0] * fwd[1] + v[1] * left[1], v[2])
+
+    return encode_outsim(
+        time_ms=round(s.t * 1000),
+        angvel=world(s.angular_velocity),
+        hpr=(h, -s.orientation[1], s.orientation[0]),
+        accel=world(s.accel),
+        vel=(s.speed * fwd[0], s.speed * fwd[1], 0.0),
+    )
+
+
+@dataclass(frozen=True)
+class FakeGame:
+    """One fake: the source URL scheme it feeds, its default port and its encoder."""
+
+    name: str
+    scheme: str
+    port: int
+    encode: Callable[[TelemetrySample], bytes]
+    what: str
+
+
+DEFAULT_GENERIC = "fields=t,ax,ay,az,wx,wy,wz,roll,pitch,yaw,speed,state"
+
+FAKE_GAMES: dict[str, FakeGame] = {
+    "forza": FakeGame("forza", "forza", 5300, _forza, "Forza Data Out (Sled, 232 B)"),
+    "outsim": FakeGame("outsim", "outsim", 4123, _outsim, "LFS / BeamNG OutSim (64 B)"),
+    "generic-udp": FakeGame(
+        "generic-udp",
+        "generic-udp",
+        4444,
+        lambda s: encode_generic(parse_layout(DEFAULT_GENERIC), s),
+        "generic UDP text",
+    ),
+}
+"""The UDP fakes by name (``ac`` is :class:`~p3dof.telemetry.fake_ac.FakeACServer`)."""
+
+
+class FakeUdpSender:
+    """Sends the bundled session (or ``samples``) in ``game``'s format to ``host:port`` at ``rate``
+    Hz on a thread, looping; ``garbage_every`` sends a malformed datagram every N packets.
+
+    Args:
+        game: A :data:`FAKE_GAMES` name.
+        layout: For ``generic-udp``: the URL query of the layout to send (default every field).
+    """
+
+    def __init__(
+        self,
+        game: str,
+        host: str = "127.0.0.1",
+        port: int | None = None,
+        rate: float = 100.0,
+        samples: list[TelemetrySample] | None = None,
+        garbage_every: int = 0,
+        layout: str | None = None,
+    ) -> None:
+        if game not in FAKE_GAMES:
+            raise InvalidInputError("game", game, f"no fake for it; fakes: ac, {', '.join(FAKE_GAMES)}")
+        if not (math.isfinite(rate) and 1 <= rate <= 2000):
+            raise InvalidInputError("rate", rate, "must be in [1, 2000] Hz")
+        self.game = FAKE_GAMES[game]
+        self.layout = layout
+        encode = self.game.encode
+        if game == "generic-udp" and layout is not None:
+            lay = parse_layout(layout)
+
+            def encode(s: TelemetrySample) -> bytes:
+                return encode_generic(lay, s)
+
+        self._encode = encode
+        self.host = host
+        self.port = self.game.port if port is None else port
+        self.rate = rate
+        self.samples = samples if samples is not None else read_recording(SAMPLE_PATH)[0]
+        self.garbage_every = garbage_every
+        self.sent = 0
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"fake-{game}", daemon=True)
+
+    @property
+    def url(self) -> str:
+        """The ``--source`` URL that listens for this sender."""
+        base = f"{self.game.scheme}://{self.host}:{self.port}"
+        if self.game.name == "generic-udp":
+            base += "?" + (self.layout or DEFAULT_GENERIC)
+        return base
+
+    def __enter__(self) -> FakeUdpSender:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.sock.close()
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        i = 0
+        t0 = self.samples[0].t
+        span = self.samples[-1].t - t0 + 1.0 / self.rate
+        while not self._stop.is_set():
+            s = self.samples[i % len(self.samples)]
+            lap = i // len(self.samples)
+            s = TelemetrySample(s.t + lap * span, s.accel, s.angular_velocity, s.orientation, s.speed, s.state)
+            try:
+                self.sock.sendto(self._encode(s), (self.host, self.port))
+                if self.garbage_every and (i + 1) % self.garbage_every == 0:
+                    self.sock.sendto(b"\x00garbage\xff", (self.host, self.port))
+            except OSError:
+                pass  # nobody listening yet (ICMP port unreachable): keep sending, like a game
+            i += 1
+            self.sent += 1
+            next_t += 1.0 / self.rate
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.monotonic()

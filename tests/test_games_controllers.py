@@ -1,0 +1,292 @@
+"""More games in, the controllers people own out: the generic UDP layout, the fake game senders,
+and the output-string sinks (serial over a real pty, UDP on loopback), end to end through the CLI."""
+
+import math
+import os
+import socket
+import struct
+import subprocess
+import sys
+import time
+import urllib.parse
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import p3dof
+from p3dof.controllers.strings import SerialStringSink, UdpStringSink, parse_format
+from p3dof.limits import MotorLimits
+from p3dof.pipeline import Pipeline
+from p3dof.telemetry import GameState, TelemetrySample, open_source
+from p3dof.telemetry.fake import FAKE_GAMES, FakeUdpSender
+from p3dof.telemetry.generic import encode_generic, parse_layout
+
+LIM = math.pi / 4
+
+
+# --------------------------------------------------------------------------- generic UDP
+def test_generic_text_layout_with_units_and_skips():
+    lay = parse_layout("fields=t,_,ax,ay,az,wz,state&scale=1,1,9.80665,9.80665,9.80665,0.0174533,1&sep=;")
+    s = lay.decode(b"12.5;999;-0.5;0.25;1.0;10;0", arrival=0.0)
+    assert s.t == 12.5 and s.accel == pytest.approx((-0.5 * 9.80665, 0.25 * 9.80665, 9.80665))
+    assert s.angular_velocity[2] == pytest.approx(math.radians(10), rel=1e-5) and s.state == GameState.DRIVING
+    assert lay.decode(b"1;2;3;4;5;6;3", 0.0).state == GameState.MENU
+
+
+def test_generic_binary_layout_and_named_scales():
+    lay = parse_layout("fields=ax,ay,state&format=binary&types=<2fB&scale=ax:-1")
+    s = lay.decode(struct.pack("<2fB", 2.0, 3.0, 1), arrival=7.0)
+    assert s.t == 7.0 and s.accel[:2] == (-2.0, 3.0) and s.state == GameState.PAUSED
+    assert lay.decode(encode_generic(lay, s), 7.0) == s  # the fake sender is the inverse
+
+
+@pytest.mark.parametrize(
+    "query, match",
+    [
+        ("", "required"),
+        ("fields=ax,nope", "unknown field"),
+        ("fields=ax,ax", "twice"),
+        ("fields=ax&format=xml", "text or binary"),
+        ("fields=ax,ay&format=binary&types=<f", "2 values"),
+        ("fields=ax&format=binary&types=<4s", "numbers only|1 values"),
+        ("fields=ax&format=binary&types=<q!", "not a struct format"),
+        ("fields=ax,ay&scale=1", "one factor per field"),
+        ("fields=ax&scale=ay:2", "not one of the fields"),
+        ("fields=ax&scale=x", "numbers"),
+        ("fields=ax&sep=ab", "one character"),
+        ("fields=ax&colour=red", "unknown setting"),
+    ],
+)
+def test_generic_layout_errors_say_what_is_wrong(query, match):
+    with pytest.raises(p3dof.InvalidInputError, match=match):
+        parse_layout(query)
+
+
+@given(st.binary(max_size=80))
+@settings(max_examples=200)
+def test_generic_decoder_rejects_garbage_with_a_reason(data):
+    for lay in (parse_layout("fields=t,ax,ay,az,state"), parse_layout("fields=ax,ay,state&format=binary&types=<2fB")):
+        try:
+            s = lay.decode(data, 0.0)
+        except p3dof.TelemetryError as e:
+            assert e.reason in ("bad_size", "malformed", "nonfinite", "bad_state")
+        else:
+            assert all(math.isfinite(v) for v in (*s.accel, s.t))
+
+
+def _udp_run(url, sender, duration=3.0, **kw):
+    src = open_source(url)
+    pipe = Pipeline(src, rate=100, **kw)
+    sender.start()
+    try:
+        rep = pipe.run_realtime(duration=duration)
+    finally:
+        sender.stop()
+    return rep
+
+
+def _free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("game", sorted(FAKE_GAMES))
+def test_each_fake_game_drives_a_live_run_and_garbage_is_counted(game):
+    port = _free_udp_port()
+    sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, garbage_every=25)
+    rep = _udp_run(sender.url, sender)
+    s = rep.summary
+    assert s.telemetry["accepted"] > 150, s.telemetry
+    assert sum(s.telemetry["rejected"].values()) >= 5  # the garbage, counted; the run went on
+    assert s.limit_violations == s.rate_violations == 0
+    assert np.abs(rep.desired).max() > math.radians(5)  # the session moved the platform
+
+
+def _constant(accel, state=GameState.DRIVING, T=6.0, dt=0.01):
+    return [TelemetrySample(i * dt, accel, (0, 0, 0), (0, 0, 0), 20.0, state) for i in range(int(T / dt))]
+
+
+@pytest.mark.parametrize("game", sorted(FAKE_GAMES))
+def test_braking_lowers_the_nose_and_a_left_turn_the_right_side(game):
+    """End to end through each game's own format: ISO conventions survive the encoding."""
+    for accel, check in (
+        ((-7.0, 0.0, 0.0), lambda r: r[1] > math.radians(3)),  # braking: + pitch
+        ((0.0, 7.0, 0.0), lambda r: r[0] > math.radians(3)),
+    ):  # left turn: + roll
+        port = _free_udp_port()
+        sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, samples=_constant(accel))
+        rep = _udp_run(sender.url, sender, duration=5.0)
+        roll, pitch = rep.target[-50:, 1].mean(), rep.target[-50:, 2].mean()
+        assert check((roll, pitch)), (game, accel, roll, pitch)
+
+
+def test_paused_state_stops_motion_over_generic_udp():
+    port = _free_udp_port()
+    samples = _constant((-7.0, 0, 0), T=2.5) + [
+        TelemetrySample(2.5 + i * 0.01, (-7.0, 0, 0), state=GameState.PAUSED) for i in range(400)
+    ]
+    sender = FakeUdpSender("generic-udp", "127.0.0.1", port, rate=100, samples=samples)
+    rep = _udp_run(sender.url, sender, duration=5.5)
+    assert rep.active[(rep.t > 1.0) & (rep.t < 2.3)].any()
+    assert not rep.active[rep.t > 3.2].any() and np.abs(rep.commanded[-1]).max() < 1e-9
+
+
+def test_fake_game_cli_says_how_to_receive_it():
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "fake-game", "outsim", "--port", str(_free_udp_port()), "--duration", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert r.returncode == 0 and "p3dof run --source 'outsim://127.0.0.1:" in r.stdout and "sent" in r.stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "fake-game", "forza", "--layout", "fields=ax"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert r.returncode != 0 and "only for generic-udp" in r.stderr and "Traceback" not in r.stderr
+
+
+# ---------------------------------------------------------------------- output strings
+def test_format_exact_bytes():
+    f = parse_format(r"<A{m1:0-1023}><B{m2:0-1023:d4}>{m3:255-0:b8}\x7E{m1:0-65535:u16be}{m2:0-4095:x3}{{}}\r\n")
+    out = f.render(np.array([0.0, LIM, -LIM]), LIM)
+    assert out == b"<A512><B1023>\xff\x7e\x80\x00FFF{}\r\n"
+    assert f.render(np.array([-LIM, -LIM, LIM]), LIM) == b"<A0><B0000>\x00\x7e\x00\x00000{}\r\n"
+    assert parse_format("{m1:0-1000:u16le}").render(np.array([LIM, 0, 0]), LIM) == (1000).to_bytes(2, "little")
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("<A>", "no motor placeholder"),
+        ("{m4:0-1023}", "placeholders|m1, m2, m3"),
+        ("{m1:0-1023:b8}", "b8 holds 0..255"),
+        ("{m1:-5-1023:u16le}", "0..65535"),
+        ("{m1:0-99999:d3}", "does not fit"),
+        ("{m1:5-5}", "must differ"),
+        ("{m1:0-1023:f32}", "FMT is"),
+        ("{m1:0-10}}", "lone"),
+        (r"{m1:0-10}\q", "escapes"),
+        ("{m1}", "placeholders"),
+    ],
+)
+def test_format_errors(text, match):
+    with pytest.raises(p3dof.InvalidInputError, match=match):
+        parse_format(text)
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), min_size=3, max_size=3))
+def test_string_sink_clamps_and_holds_on_nan(vals):
+    sink = UdpStringSink("udp-string://127.0.0.1:9?format={m1:0-1000}|{m2:0-1000}|{m3:0-1000}")
+    sink.limits = MotorLimits()
+    sink.frame(np.array([0.1, 0.2, 0.3]))
+    out = sink.frame(np.array(vals)).decode().split("|")
+    nums = [int(x) for x in out]
+    assert all(0 <= n <= 1000 for n in nums)
+    for v, n, prev in zip(vals, nums, (0.1, 0.2, 0.3)):
+        want = prev if not math.isfinite(v) else max(-LIM, min(LIM, v))
+        assert n == round((want + LIM) / (2 * LIM) * 1000)
+
+
+def test_serial_string_sink_over_a_pty_decodes_what_was_sent():
+    """A run of the bundled session into a pty: the reader decodes every frame back to angles."""
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    fmt = urllib.parse.quote(r"[A{m1:0-1023}][B{m2:0-1023}][C{m3:0-1023}]\n", safe="")
+    sink = SerialStringSink(f"serial-string://{path}?format={fmt}&baud=115200")
+    pipe = Pipeline(open_source("sample"), sink, rate=100)
+    chunks = []
+    os.set_blocking(master, False)
+
+    def drain():
+        while True:
+            try:
+                chunks.append(os.read(master, 65536))
+            except BlockingIOError:
+                return
+
+    import threading
+
+    stop = threading.Event()
+
+    def reader():
+        while not stop.is_set():
+            drain()
+            time.sleep(0.005)
+
+    th = threading.Thread(target=reader)
+    th.start()
+    try:
+        rep = pipe.run_realtime(duration=3.0)
+    finally:
+        time.sleep(0.1)
+        stop.set()
+        th.join()
+        drain()
+        os.close(master)
+        os.close(slave)
+    lines = b"".join(chunks).decode().replace("\r", "").split("\n")
+    frames = [ln for ln in lines if ln.startswith("[A")]
+    assert len(frames) >= 300 and sink.sent >= 300
+    vals = np.array(
+        [[int(x) for x in ln.strip("[]ABC").replace("][B", ",").replace("][C", ",").split(",")] for ln in frames]
+    )
+    angles = vals / 1023.0 * 2 * LIM - LIM
+    assert np.abs(angles).max() <= LIM + 1e-9 and np.abs(angles).max() > math.radians(5)
+    np.testing.assert_allclose(angles[: len(rep.commanded)], rep.commanded[: len(angles)], atol=2 * LIM / 1023)
+    assert np.abs(angles[-1]).max() < 2 * LIM / 1023  # parked, and the park frame sent last
+
+
+def test_udp_string_run_through_the_cli_and_bad_urls():
+    r_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    r_sock.bind(("127.0.0.1", 0))
+    r_sock.settimeout(0.5)
+    port = r_sock.getsockname()[1]
+    fmt = urllib.parse.quote("{m1:0-255:b8}{m2:0-255:b8}{m3:0-255:b8}", safe="")
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "p3dof",
+            "run",
+            "--source",
+            "sample",
+            "--duration",
+            "2",
+            "--device",
+            f"udp-string://127.0.0.1:{port}?format={fmt}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    got = []
+    while True:
+        try:
+            got.append(r_sock.recv(64))
+        except TimeoutError:
+            if p.poll() is not None:
+                break
+    out, err = p.communicate(timeout=30)
+    r_sock.close()
+    assert p.returncode == 0, err
+    assert len(got) >= 190 and all(len(g) == 3 for g in got) and "udp-string 127.0.0.1" in out
+    assert max(max(abs(b - 127.5) for b in g) for g in got) > 10  # it moved
+    for bad, match in (
+        ("udp-string://127.0.0.1:9", "needs ?format"),
+        ("udp-string://:9?format={m1:0-9}", "HOST:PORT"),
+        ("serial-string://?format={m1:0-9}", "serial port"),
+        ("serial-string:///dev/nonexistent-p3dof?format={m1:0-9}", "cannot open"),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "p3dof", "run", "--source", "sample", "--duration", "1", "--device", bad],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode != 0 and match in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
