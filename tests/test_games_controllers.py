@@ -19,7 +19,7 @@ import p3dof
 from p3dof.controllers.strings import SerialStringSink, UdpStringSink, parse_format
 from p3dof.limits import MotorLimits
 from p3dof.pipeline import Pipeline
-from p3dof.telemetry import GameState, TelemetrySample, open_source
+from p3dof.telemetry import GameState, TelemetrySample, open_source, validate
 from p3dof.telemetry.fake import FAKE_GAMES, FakeUdpSender
 from p3dof.telemetry.generic import encode_generic, parse_layout
 
@@ -290,3 +290,97 @@ def test_udp_string_run_through_the_cli_and_bad_urls():
             timeout=60,
         )
         assert r.returncode != 0 and match in r.stderr and "Traceback" not in r.stderr, (bad, r.stderr)
+
+
+# --------------------------------------------------------------------------------- F1
+from p3dof.telemetry import f1 as F1  # noqa: E402
+
+
+def test_f1_layout_sizes_and_offsets():
+    assert F1.HEADER.size == 29 and F1.CAR_MOTION.size == 60 and F1.MOTION_SIZE == 1349
+    m = F1.encode_f1_motion(2024, 12.5, (1, 2, 3), (4, 5, 6), (0, 0, 1), (1, 0, 0), player=3)
+    assert len(m) == 1349 and struct.unpack_from("<H", m, 0)[0] == 2024 and m[6] == 0
+    assert struct.unpack_from("<f", m, 15)[0] == 12.5 and m[27] == 3  # sessionTime, playerCarIndex
+    assert struct.unpack_from("<3f", m, 29 + 3 * 60 + 12) == (4.0, 5.0, 6.0)  # the player's velocity
+    assert struct.unpack_from("<3h", m, 29 + 3 * 60 + 24) == (0, 0, 32767)  # forward, normalised int16
+    assert len(F1.encode_f1_lapdata(2023, 0, 1)) == 1131 and len(F1.encode_f1_lapdata(2024, 0, 1)) == 1285
+    s = F1.encode_f1_session(2025, 0, True)
+    assert len(s) == 753 and s[43] == 1
+
+
+def _f1_source():
+    return F1.F1Source("127.0.0.1", 0, "f1://127.0.0.1:0")
+
+
+@pytest.mark.parametrize("fmt", F1.F1_FORMATS)
+def test_f1_acceleration_and_rates_from_the_world_vectors(fmt):
+    """A car heading north (world Z), braking at 6 m/s^2 while yawing left at 0.5 rad/s: the decoder
+    recovers both from velocity and direction differences, whatever the g-force fields say."""
+    src = _f1_source()
+    dt, w = 1 / 60, 0.5
+    out = []
+    for k in range(5):
+        t = 10 + k * dt
+        h = w * t  # heading, counter-clockwise seen from above = to the left
+        fwd = (-math.sin(h), 0.0, math.cos(h))  # X east, Y up, Z north
+        right = (math.cos(h), 0.0, math.sin(h))
+        speed = 30 - 6 * (t - 10)
+        vel = tuple(speed * c for c in fwd)
+        out.append(src.decode(F1.encode_f1_motion(fmt, t, (0, 0, 0), vel, fwd, right, g_force=(9, 9, 9))))
+    s = out[-1]
+    assert s.angular_velocity[2] == pytest.approx(w, rel=2e-3) and abs(s.angular_velocity[0]) < 1e-3
+    # d v/dt: -6 along forward, and the centripetal speed * w to the left
+    assert s.accel[0] == pytest.approx(-6.0, abs=0.1) and s.accel[1] == pytest.approx(w * 29.9 * 1, rel=0.02)
+    assert abs(s.accel[2]) < 1e-3 and s.speed == pytest.approx(30 - 6 * 4 * dt, rel=1e-5)
+    assert out[0].accel == (0.0, 0.0, 0.0)  # no previous packet: no derivative
+
+
+def test_f1_pitch_and_roll_signs():
+    src = _f1_source()
+    a = math.radians(5)
+    nose_down = src.decode(
+        F1.encode_f1_motion(2024, 1.0, (0, 0, 0), (0, 0, 0), (0, -math.sin(a), math.cos(a)), (1, 0, 0))
+    )
+    assert nose_down.orientation[1] == pytest.approx(a, abs=1e-3)
+    right_down = src.decode(
+        F1.encode_f1_motion(2024, 2.0, (0, 0, 0), (0, 0, 0), (0, 0, 1), (math.cos(a), -math.sin(a), 0))
+    )
+    assert right_down.orientation[0] == pytest.approx(a, abs=1e-3)
+
+
+def test_f1_paused_and_pit_states_and_bad_packets():
+    port = _free_udp_port()
+    src = F1.F1Source("127.0.0.1", port, f"f1://127.0.0.1:{port}")
+    src.open()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def send(*packets):
+        for p in packets:
+            tx.sendto(p, ("127.0.0.1", port))
+        time.sleep(0.05)
+        return src.poll(0.0)
+
+    mot = lambda t: F1.encode_f1_motion(2024, t, (0, 0, 0), (0, 0, 10), (0, 0, 1), (1, 0, 0))  # noqa: E731
+    assert [s.state for s in send(mot(1.0))] == [GameState.DRIVING]
+    assert [s.state for s in send(F1.encode_f1_lapdata(2024, 1.01, 2), mot(1.02))] == [GameState.IN_PIT]
+    assert [s.state for s in send(F1.encode_f1_session(2024, 1.03, True), mot(1.04))] == [GameState.PAUSED]
+    assert [
+        s.state for s in send(F1.encode_f1_session(2024, 1.05, False), F1.encode_f1_lapdata(2024, 1.06, 0), mot(1.07))
+    ] == [GameState.DRIVING]
+    bad = [b"\x01\x02", struct.pack("<H", 2022) + bytes(1347), mot(1.1)[:-5], F1.encode_f1_lapdata(2024, 1.1, 1)[:-3]]
+    bad.append(F1.encode_f1_motion(2024, 1.2, (0, 0, 0), (math.nan, 0, 0), (0, 0, 1), (1, 0, 0)))
+    assert send(*bad) == []
+    assert src.stats.rejected == {"bad_size": 3, "bad_format": 1, "nonfinite": 1}, src.stats.rejected
+    src.close()
+    tx.close()
+
+
+@given(st.binary(min_size=29, max_size=1400))
+@settings(max_examples=150)
+def test_f1_decoder_never_raises_anything_but_a_rejection(data):
+    src = _f1_source()
+    for d in (data, struct.pack("<H", 2024) + data[2:6] + b"\x00" + data[7:]):
+        try:
+            validate(src.decode(d))  # a sample that reaches the cueing is valid, or a counted reason
+        except p3dof.TelemetryError as e:
+            assert e.reason

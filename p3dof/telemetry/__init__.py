@@ -8,6 +8,7 @@ registry of URL schemes (:data:`SOURCES`) that :func:`open_source` uses.
 ``ac-shm://``              Assetto Corsa shared memory (Windows only)
 ``forza://[HOST]:PORT``    Forza Data Out listener (Sled / Dash / FH4-5), default port 5300
 ``outsim://[HOST]:PORT``   LFS / BeamNG OutSim listener, default port 4123
+``f1://[HOST]:PORT``       EA Sports F1 23 / 24 / 25 UDP telemetry, default port 20777
 ``generic-udp://...``      a datagram layout given in the URL (``?fields=t,ax,ay,az&scale=...``)
 =========================  =====================================================================
 """
@@ -48,6 +49,7 @@ SOURCES.add("ac-udp", "p3dof.telemetry.assetto_corsa:ACUdpSource", help="ac-udp:
 SOURCES.add("ac-shm", "p3dof.telemetry.assetto_corsa:ACSharedMemorySource", help="ac-shm:// Assetto Corsa (Windows)")
 SOURCES.add("forza", "p3dof.telemetry.forza:ForzaSource", help="forza://[HOST]:5300 Forza Data Out")
 SOURCES.add("outsim", "p3dof.telemetry.outsim:OutSimSource", help="outsim://[HOST]:4123 LFS / BeamNG OutSim")
+SOURCES.add("f1", "p3dof.telemetry.f1:F1Source", help="f1://[HOST]:20777 EA F1 23 / 24 / 25 UDP")
 SOURCES.add(
     "generic-udp",
     "p3dof.telemetry.generic:GenericUdpSource",

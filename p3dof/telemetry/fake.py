@@ -2,9 +2,10 @@
 ``p3dof run --source ...`` without the game.
 
 Each fake is the inverse of the source's decoder, written from the same published layout (the
-tests decode what the fakes send): Forza Data Out (Sled), OutSim (LFS/BeamNG), and the generic
-layout. Assetto Corsa answers a handshake first and has its own server
-(:class:`p3dof.telemetry.fake_ac.FakeACServer`).
+tests decode what the fakes send): Forza Data Out (Sled), OutSim (LFS/BeamNG), F1 23/24/25 motion
+packets (the car integrated from the session's accelerations and rates into world velocity and
+direction vectors, which the decoder differentiates back), and the generic layout. Assetto Corsa
+answers a handshake first and has its own server (:class:`p3dof.telemetry.fake_ac.FakeACServer`).
 """
 
 from __future__ import annotations
@@ -60,6 +61,53 @@ def _outsim(s: TelemetrySample) -> bytes:
     )
 
 
+class _F1Car:
+    """Integrates a car from ISO samples (acceleration and rates in car axes) into the world motion
+    F1 sends: velocity and forward/right vectors in a Y-up world (X east, Y up, Z north)."""
+
+    def __init__(self, fmt: int = 2024) -> None:
+        import numpy as np
+
+        self.np = np
+        self.fmt = fmt
+        self.R = np.eye(3)[:, [1, 0, 2]] * np.array([1.0, -1.0, 1.0])  # f = north, l = west, u = up
+        self.v = np.zeros(3)
+        self.p = np.zeros(3)
+        self.t: float | None = None
+
+    def __call__(self, s: TelemetrySample) -> bytes:
+        np = self.np
+        from .f1 import encode_f1_motion
+
+        if self.t is not None and 0 < s.t - self.t < 0.5:
+            dt = s.t - self.t
+            w = np.asarray(s.angular_velocity, float) * dt
+            th = float(np.linalg.norm(w))
+            if th > 0:
+                k = w / th
+                K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+                self.R = self.R @ (np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K)
+            self.v = self.v + self.R @ np.asarray(s.accel, float) * dt
+            self.p = self.p + self.v * dt
+        self.t = s.t
+
+        def f1(x: object) -> tuple[float, float, float]:  # physical (east, north, up) -> F1 (X, Y, Z)
+            a = np.asarray(x, float)
+            return (float(a[0]), float(a[2]), float(a[1]))
+
+        f, left = self.R[:, 0], self.R[:, 1]
+        return encode_f1_motion(
+            self.fmt,
+            s.t,
+            f1(self.p),
+            f1(self.v),
+            f1(f),
+            f1(-left),
+            (s.accel[1] / 9.80665, s.accel[0] / 9.80665, s.accel[2] / 9.80665),
+            (s.orientation[2], s.orientation[1], s.orientation[0]),
+        )
+
+
 @dataclass(frozen=True)
 class FakeGame:
     """One fake: the source URL scheme it feeds, its default port and its encoder."""
@@ -76,6 +124,7 @@ DEFAULT_GENERIC = "fields=t,ax,ay,az,wx,wy,wz,roll,pitch,yaw,speed,state"
 FAKE_GAMES: dict[str, FakeGame] = {
     "forza": FakeGame("forza", "forza", 5300, _forza, "Forza Data Out (Sled, 232 B)"),
     "outsim": FakeGame("outsim", "outsim", 4123, _outsim, "LFS / BeamNG OutSim (64 B)"),
+    "f1": FakeGame("f1", "f1", 20777, lambda s: b"", "EA F1 24 motion packets (1349 B)"),
     "generic-udp": FakeGame(
         "generic-udp",
         "generic-udp",
@@ -119,6 +168,8 @@ class FakeUdpSender:
             def encode(s: TelemetrySample) -> bytes:
                 return encode_generic(lay, s)
 
+        if game == "f1":
+            encode = _F1Car()
         self._encode = encode
         self.host = host
         self.port = self.game.port if port is None else port
