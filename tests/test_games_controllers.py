@@ -384,3 +384,43 @@ def test_f1_decoder_never_raises_anything_but_a_rejection(data):
             validate(src.decode(d))  # a sample that reaches the cueing is valid, or a counted reason
         except p3dof.TelemetryError as e:
             assert e.reason
+
+
+# ------------------------------------------------------------------------------ pose out
+def test_pose_out_sends_the_forward_kinematics_of_the_actual_angles():
+    from p3dof.controllers.pose_out import POSE_PACKET, PoseOut, decode_pose
+
+    r = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    r.bind(("127.0.0.1", 0))
+    r.settimeout(0.5)
+    port = r.getsockname()[1]
+    out = PoseOut(f"udp://127.0.0.1:{port}")
+    rows = []
+
+    class Rec:
+        def __call__(self, pipe, row):
+            rows.append(row)
+
+    pipe = Pipeline(open_source("sample"), rate=100, observers=[Rec(), out])
+    pipe.run_offline(duration=2.0, progress=False)
+    out.close()
+    got = []
+    while True:
+        try:
+            data = r.recv(100)
+        except TimeoutError:
+            break
+        assert len(data) == POSE_PACKET.size == 40
+        got.append(decode_pose(data))
+    r.close()
+    assert len(got) >= 10 and [g["seq"] for g in got] == sorted(g["seq"] for g in got)
+    platform = p3dof.Platform()
+    by_t = {row[0]: row for row in rows}
+    for g in got[-5:]:  # the pose is the FK of the actual motors of that tick
+        m = np.array(by_t[g["t_s"]][7:10])
+        sol = platform.inverse(p3dof.Target(g["z_m"] - platform.home_height, g["roll_rad"], g["pitch_rad"]))
+        np.testing.assert_allclose(sol.motor_angles, m, atol=1e-5)
+        assert abs(g["x_m"] - sol.pose.x) < 1e-5 and abs(g["yaw_rad"] - sol.pose.yaw) < 1e-5
+    for bad in ("tcp://1.2.3.4:5", "udp://:5", "udp://127.0.0.1:5?format=xml"):
+        with pytest.raises(p3dof.InvalidInputError):
+            PoseOut(bad)

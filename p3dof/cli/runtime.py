@@ -119,6 +119,12 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
 
         status_line = TerminalStatus()
         observers.append(status_line)
+    pose_out = None
+    if getattr(args, "pose_out", None):
+        from ..controllers.pose_out import PoseOut
+
+        pose_out = PoseOut(args.pose_out, Platform(rig.geometry))
+        observers.append(pose_out)
     try:
         pipe = Pipeline(
             source,
@@ -147,6 +153,8 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
             stream.close()
         if status_line is not None:
             status_line.close()
+        if pose_out is not None:
+            pose_out.close()
         if server is not None:
             server.stop()
     summary = report.summary
@@ -400,6 +408,12 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
         "--view-token",
         metavar="TOKEN",
         help="token for the view's controls (default: generated and printed when not bound to loopback)",
+    )
+    p.add_argument(
+        "--pose-out",
+        metavar="udp://HOST:PORT",
+        help="send the achieved plate pose (x, y, z, roll, pitch, yaw; SI) every tick, e.g. for VR motion "
+        "compensation (docs/controllers.md; ?format=json for JSON)",
     )
 
 
