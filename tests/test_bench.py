@@ -63,7 +63,7 @@ def test_small_bench_report_is_complete(tmp_path):
 def test_cli_bench_out_writes_table_json_and_plots(tmp_path, capsys):
     from p3dof.cli import main
 
-    assert main(["bench", "--quick", "--out", str(tmp_path / "b")]) == 0
+    assert main(["bench", "--quick", "--no-view", "--out", str(tmp_path / "b")]) == 0  # the view: the test above
     printed = capsys.readouterr().out
     assert "| ratio | measured | target |" in printed and "| 1 kHz real-time replay |" in printed
     d = json.loads((tmp_path / "b" / "bench.json").read_text())

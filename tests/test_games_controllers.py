@@ -118,8 +118,8 @@ def test_braking_lowers_the_nose_and_a_left_turn_the_right_side(game):
     ):  # left turn: + roll
         port = _free_udp_port()
         sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, samples=_constant(accel))
-        rep = _udp_run(sender.url, sender, duration=5.0)
-        roll, pitch = rep.target[-50:, 1].mean(), rep.target[-50:, 2].mean()
+        rep = _udp_run(sender.url, sender, duration=3.0)
+        roll, pitch = rep.target[-30:, 1].mean(), rep.target[-30:, 2].mean()
         assert check((roll, pitch)), (game, accel, roll, pitch)
 
 

@@ -54,7 +54,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from ._common import say
 
     out = check_output_dir(args.out) if args.out else None
-    report = run_bench(quick=args.quick, progress=None if args.json else (lambda m: say(f"bench: {m}")))
+    report = run_bench(
+        quick=args.quick,
+        progress=None if args.json else (lambda m: say(f"bench: {m}")),
+        view_duration=0.0 if args.no_view else None,
+    )
     files = write_plots(report, out) if out is not None else []
     if out is not None:
         (out / "bench.json").write_text(json.dumps(report.as_dict(), indent=2))
@@ -76,6 +80,7 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (under a minute on 2 cores)")
     p.add_argument("--out", metavar="DIR", help="also write bench.json, bench.md and the plots here")
     p.add_argument("--json", action="store_true", help="print JSON (machine, versions, figures, ratios)")
+    p.add_argument("--no-view", action="store_true", help="skip the live view's latency measurement (3 wall-clock runs)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scene", help="meshcat scene of the reference poses vs p3dof's solution (HTML, PNG)")
