@@ -402,7 +402,7 @@ def test_pose_out_sends_the_forward_kinematics_of_the_actual_angles():
             rows.append(row)
 
     pipe = Pipeline(open_source("sample"), rate=100, observers=[Rec(), out])
-    pipe.run_offline(duration=2.0, progress=False)
+    pipe.run_realtime(duration=1.0)  # on the wall clock: the pose thread keeps up (offline it skips ticks)
     out.close()
     got = []
     while True:
@@ -413,7 +413,8 @@ def test_pose_out_sends_the_forward_kinematics_of_the_actual_angles():
         assert len(data) == POSE_PACKET.size == 40
         got.append(decode_pose(data))
     r.close()
-    assert len(got) >= 10 and [g["seq"] for g in got] == sorted(g["seq"] for g in got)
+    assert len(got) >= 50 and [g["seq"] for g in got] == sorted(g["seq"] for g in got)
+    assert out.sent + out.skipped + out.errors >= len(rows) - 1 and out.errors == 0
     platform = p3dof.Platform()
     by_t = {row[0]: row for row in rows}
     for g in got[-5:]:  # the pose is the FK of the actual motors of that tick
