@@ -1,9 +1,9 @@
 """The ``p3dof`` command line. Human units (mm, deg) at this edge only, always labelled.
 
 The commands are grouped by family, one module each: :mod:`~p3dof.cli.kinematics` (ik, fk, urdf,
-workspace), :mod:`~p3dof.cli.runtime` (demo, run, record, fake-ac), :mod:`~p3dof.cli.hardware`
-(emulate, device), :mod:`~p3dof.cli.rigcmd` (rig init/check/show) and :mod:`~p3dof.cli.tools`
-(scene, reference-poses). A command parses its flags,
+workspace), :mod:`~p3dof.cli.runtime` (demo, run, view, record, fake-game, fake-ac),
+:mod:`~p3dof.cli.hardware` (emulate, device), :mod:`~p3dof.cli.rigcmd` (rig init/check/show) and
+:mod:`~p3dof.cli.tools` (bench, scene, reference-poses). A command parses its flags,
 calls the library and formats the result; the domain logic lives in the library.
 """
 
