@@ -318,13 +318,16 @@ def save_profile(
     heave: float = 1.0,
     tilt: float = 1.0,
     rotation: float = 1.0,
+    table: tuple[str, ...] = (),
 ) -> Path:
     """Write ``profile`` to a TOML file with live gains folded into its own (``master`` times the
     channel's: heave ``gain``; tilt ``gain_pitch``/``gain_roll``; rotation ``gain_roll``/``gain_pitch``).
 
     An existing file is updated in place, keeping its comments and layout (tomlkit); a new one starts
-    from the bundled profile's text (its comments explain every key). The result is read back with
-    :func:`load_profile` before it replaces the file.
+    from the bundled profile's text (its comments explain every key). With ``table`` (e.g.
+    ``("cueing", "profile")``) the profile is the inline table at that path of the file — a rig
+    file's ``[cueing.profile]`` — and the whole file must still load as a rig file. The result is read
+    back before it replaces the file.
 
     Raises:
         InvalidInputError: The file cannot be read or written, is not TOML, or a folded gain leaves
@@ -341,6 +344,8 @@ def save_profile(
     out.rotation.gain_roll *= master * rotation
     out.rotation.gain_pitch *= master * rotation
     p = Path(path)
+    if table and not p.exists():
+        raise InvalidInputError("profile", str(p), "the rig file to update does not exist")
     try:
         text = p.read_text() if p.exists() else DEFAULT_PROFILE_PATH.read_text()
         doc = tomlkit.parse(text)
@@ -348,19 +353,31 @@ def save_profile(
         raise InvalidInputError("profile", str(p), f"cannot read it: {e.strerror or e}") from None
     except Exception as e:  # tomlkit's parse errors
         raise InvalidInputError("profile", str(p), f"not a valid TOML file: {e}") from None
+    root: Any = doc
+    for key in table:  # the profile's own table inside a rig file
+        if key not in root or not isinstance(root[key], dict):
+            root[key] = tomlkit.table()
+        root = root[key]
     for sec in _SECTIONS:
-        table = doc.get(sec)
-        if table is None:
-            table = tomlkit.table()
-            doc[sec] = table
+        tab = root.get(sec)
+        if tab is None:
+            tab = tomlkit.table()
+            root[sec] = tab
         for f in fields(getattr(out, sec)):
             v = getattr(getattr(out, sec), f.name)
             if isinstance(v, float):
                 v = round(v, 9)
-            if f.name not in table or table[f.name] != v:  # untouched keys keep their text
-                table[f.name] = v
+            if f.name not in tab or tab[f.name] != v:  # untouched keys keep their text
+                tab[f.name] = v
     new = tomlkit.dumps(doc)
-    _profile_from(tomllib.loads(new))  # what we write must load
+    parsed: Any = tomllib.loads(new)
+    for key in table:
+        parsed = parsed[key]
+    _profile_from(parsed)  # what we write must load
+    if table:
+        from .rig import Rig
+
+        Rig.from_dict(tomllib.loads(new), p)  # and the rig file around it too (RigError otherwise)
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
         tmp = p.with_name(p.name + ".tmp")

@@ -535,3 +535,31 @@ def test_control_endpoints_never_fail_on_bad_bodies(idle_view, path, body, raw, 
     assert all(math.isfinite(v) and 0 <= v <= 2 for v in g.values()) and g["master"] <= 1.5
     if ctl.estop:
         ctl.reset_estop()
+
+
+def test_save_profile_into_a_rig_files_inline_table(tmp_path):
+    """A rig whose cueing profile is an inline [cueing.profile] table: the live gains go into that
+    table, the rest of the rig file (comments included) is untouched and it still loads."""
+    from p3dof.rig import Rig, template
+
+    text = (
+        template()
+        .replace('profile = "default"', "")
+        .replace(
+            "[cueing]",
+            "[cueing]\n\n[cueing.profile.heave]\ngain = 0.8   # my heave\n\n[cueing.profile.tilt]\ngain_roll = 1.1\n",
+        )
+    )
+    rig_file = tmp_path / "rig.toml"
+    rig_file.write_text(text)
+    rig = Rig.load(rig_file)
+    assert isinstance(rig.cueing, dict)
+    prof = load_profile(rig.cueing)
+    save_profile(rig_file, prof, master=0.5, table=("cueing", "profile"))
+    new = rig_file.read_text()
+    assert "# my heave" in new and "# p3dof rig file" in new  # comments kept
+    again = load_profile(Rig.load(rig_file).cueing)
+    assert again.heave.gain == pytest.approx(0.4) and again.tilt.gain_roll == pytest.approx(0.55)
+    assert again.rotation.gain_roll == pytest.approx(0.5)
+    with pytest.raises(p3dof.InvalidInputError, match="does not exist"):
+        save_profile(tmp_path / "none.toml", prof, table=("cueing", "profile"))

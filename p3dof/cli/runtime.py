@@ -192,10 +192,19 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
 
 def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, rig: Any, source_url: str) -> Any:
     """Start the live view beside ``pipe`` and print its URL."""
+    from ..telemetry import scheme_of
     from ..view.server import ViewServer
 
     hub.pipeline = pipe
-    prof = args.profile or (rig.profile_for(source_url) if isinstance(rig.profile_for(source_url), str) else None)
+    # where "save to profile" writes: the --profile file, the rig's profile file, the rig file's own
+    # inline profile table, else ./p3dof-profile.toml
+    chosen = args.profile or rig.profile_for(source_url)
+    prof: Any = chosen if isinstance(chosen, (str, Path)) else None
+    table: tuple[str, ...] = ()
+    if isinstance(chosen, dict) and rig.path is not None:
+        scheme = scheme_of(source_url)
+        prof = rig.path
+        table = ("cueing", "sources", scheme) if scheme in rig.cueing_by_source else ("cueing", "profile")
     server = ViewServer(
         hub,
         controls,
@@ -203,6 +212,7 @@ def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, ri
         token=args.view_token,
         platform=pipe.platform,
         profile_path=prof,
+        profile_table=table,
         info={
             "mode": "live",
             "source": source_url,

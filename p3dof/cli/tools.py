@@ -80,7 +80,9 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (under a minute on 2 cores)")
     p.add_argument("--out", metavar="DIR", help="also write bench.json, bench.md and the plots here")
     p.add_argument("--json", action="store_true", help="print JSON (machine, versions, figures, ratios)")
-    p.add_argument("--no-view", action="store_true", help="skip the live view's latency measurement (3 wall-clock runs)")
+    p.add_argument(
+        "--no-view", action="store_true", help="skip the live view's latency measurement (3 wall-clock runs)"
+    )
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("scene", help="meshcat scene of the reference poses vs p3dof's solution (HTML, PNG)")

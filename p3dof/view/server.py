@@ -119,6 +119,8 @@ class ViewServer:
         token: Required token; default: generated when ``address`` is not loopback, none otherwise.
         platform: The rig's kinematics (3-D view, workspace usage); default Table I.
         profile_path: Where "save to profile" writes (default ``./p3dof-profile.toml``).
+        profile_table: With ``profile_path`` a rig file: the path of its inline profile table, e.g.
+            ``("cueing", "profile")``.
         info: Static facts shown on the page (source, solver, rate, ...).
         fps: Frames per second sent to the browsers.
     """
@@ -132,6 +134,7 @@ class ViewServer:
         token: str | None = None,
         platform: Any = None,
         profile_path: str | Path | None = None,
+        profile_table: tuple[str, ...] = (),
         info: dict[str, Any] | None = None,
         fps: float = 30.0,
     ) -> None:
@@ -149,6 +152,7 @@ class ViewServer:
         self.token = token
         self.platform = platform or Platform()
         self.profile_path = Path(profile_path) if profile_path else Path.cwd() / "p3dof-profile.toml"
+        self.profile_table = tuple(profile_table)
         self.info = dict(info or {})
         self.fps = float(fps)
         self.scene = RigScene(self.platform)
@@ -459,7 +463,9 @@ class ViewServer:
         if pipe is None or getattr(pipe, "profile", None) is None:
             raise P3dofError("no cueing profile here (nothing is running, or this is a recorded run)")
         g = self.controls.gains
-        return save_profile(self.profile_path, pipe.profile, g.master, g.heave, g.tilt, g.rotation)
+        return save_profile(
+            self.profile_path, pipe.profile, g.master, g.heave, g.tilt, g.rotation, table=self.profile_table
+        )
 
     # ------------------------------------------------------------------------ lifecycle
     def start(self, timeout: float = 10.0) -> str:
