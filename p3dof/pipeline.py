@@ -362,6 +362,7 @@ class Pipeline:
         self._level = 0.0  # 0: park pose .. 1: full cue (the soft start / pause ramp)
         self._gains = Gains()
         self._estopped = False
+        self._resync = False
         self._desired = np.zeros(3)
         self.counters = {
             "ticks": 0,
@@ -389,6 +390,8 @@ class Pipeline:
         live = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
         ctl = self.controls
         paused = estop = parked = False
+        if self._resync:
+            self._resync_to_actual()
         if ctl is not None:
             estop, parked, paused = ctl.estop, ctl.parked, ctl.paused
             if self._gains != ctl.gains:
@@ -442,13 +445,23 @@ class Pipeline:
         self.sink.estop()
 
     def _estop_reset_hook(self) -> None:
-        """E-stop cleared: the sink is re-armed and commands continue from where the motors are."""
+        """E-stop cleared (any thread): the sink is re-armed; the control loop continues from where
+        the motors are at its next tick (it alone touches the solver and the command state)."""
         self.sink.reset_estop()
+        self._resync = True
+        self._estopped = False
+
+    def _resync_to_actual(self) -> None:
+        self._resync = False
         self.commanded = np.array(self.actual, float)
         self._cmd_v = np.zeros(3)
         self.solver.reset(np.clip(self.commanded, -self.limits.position, self.limits.position))
         self._desired = self.solver.motor_angles
-        self._estopped = False
+
+    @property
+    def live_gains(self) -> Gains:
+        """The live gains in use (they follow the requested ones with a ramp)."""
+        return self._gains
 
     def _command(self, target: Target, now: float) -> None:
         try:

@@ -58,6 +58,11 @@ class RigScene:
         self._fk: FKSolution | None = None
         self._ik_prev: Any = None
 
+    @property
+    def last_pose(self) -> Any:
+        """The plate pose of the last :meth:`transforms` call (a :class:`p3dof.Pose`), or None."""
+        return None if self._fk is None else self._fk.pose
+
     # -------------------------------------------------------------------------- objects
     def _meshcat_geometry(self, obj: Any) -> tuple[Any, bool]:
         import meshcat.geometry as mg

@@ -230,9 +230,8 @@ class ViewServer:
         st["motors_rad"] = {k: [row[f[f"{k}{n}_rad"]] for n in (1, 2, 3)] for k in ("desired", "commanded", "actual")}
         st["target"] = {d: row[f[f"target_{d}"]] for d in ("heave_m", "roll_rad", "pitch_rad")}
         st["raw_target"] = {d: row[f[f"raw_target_{d}"]] for d in ("heave_m", "roll_rad", "pitch_rad")}
-        fk = self.scene._fk
-        if fk is not None:
-            p = fk.pose
+        p = self.scene.last_pose
+        if p is not None:
             st["pose"] = {
                 "x_m": p.x, "y_m": p.y, "z_m": p.z, "heave_m": p.heave,
                 "roll_rad": p.roll, "pitch_rad": p.pitch, "yaw_rad": p.yaw,
@@ -252,7 +251,8 @@ class ViewServer:
             "trips": pipe.counters.get("watchdog_trips", 0),
         }
         st["active"] = bool(row[f["active"]])
-        st["gains_in_use"] = pipe._gains.as_dict() if hasattr(pipe, "_gains") else None
+        gains = getattr(pipe, "live_gains", None)  # a recorded run has none
+        st["gains_in_use"] = gains.as_dict() if gains is not None else None
         try:
             st["device"] = pipe.sink.stats()
         except Exception as e:  # a sink's counters must never stop the view
