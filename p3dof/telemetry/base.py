@@ -174,6 +174,14 @@ class UdpListener(Source):
     def decode(self, data: bytes) -> TelemetrySample:
         raise NotImplementedError
 
+    max_datagram = 2048
+    """Receive buffer per datagram [bytes]."""
+
+    def handles(self, data: bytes) -> bool:
+        """A datagram that is not a sample (a game's state or session packet): consume it and say
+        True; the default consumes none."""
+        return False
+
     def poll(self, now: float) -> list[TelemetrySample]:
         if self.sock is None:
             self.open()
@@ -181,12 +189,14 @@ class UdpListener(Source):
         out = []
         while True:
             try:
-                data = self.sock.recv(2048)
+                data = self.sock.recv(self.max_datagram)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as e:  # e.g. an ICMP error reported on the socket: not the end of a run
                 log.debug("%s: recv: %s", self.url, e)
                 break
+            if self.handles(data):
+                continue
             ok = self._ingest(self.decode, data, restart_gap=1.0)
             if ok is not None:
                 out.append(ok)

@@ -142,6 +142,7 @@ class F1Source(UdpListener):
 
     game = "EA F1 23/24/25"
     default_port = 20777
+    max_datagram = 4096
 
     def __init__(self, host: str, port: int, url: str) -> None:
         super().__init__(host, port, url)
@@ -185,25 +186,12 @@ class F1Source(UdpListener):
                 return
         self.ignored += pid not in (1, 2)
 
-    def poll(self, now: float) -> list[TelemetrySample]:
-        if self.sock is None:
-            self.open()
-        assert self.sock is not None
-        out = []
-        while True:
-            try:
-                data = self.sock.recv(4096)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
-            if len(data) >= HEADER.size and data[6] != 0 and struct.unpack_from("<H", data)[0] in F1_FORMATS:
-                self._other(data)
-                continue
-            ok = self._ingest(self.decode, data, restart_gap=1.0)
-            if ok is not None:
-                out.append(ok)
-        return out
+    def handles(self, data: bytes) -> bool:
+        """Session and lap-data packets (any F1 packet that is not motion) set the state here."""
+        if len(data) >= HEADER.size and data[6] != 0 and struct.unpack_from("<H", data)[0] in F1_FORMATS:
+            self._other(data)
+            return True
+        return False
 
 
 # ------------------------------------------------------------------------- encoders (tests, fakes)
