@@ -26,14 +26,14 @@ import numpy as np
 
 from .controls import Controls, Gains
 from .cueing import MotionCueing, Profile, load_profile
-from .exceptions import DeviceError, DeviceLostError, InvalidInputError, P3dofError
+from .exceptions import DeviceLostError, InvalidInputError, P3dofError
 from .kinematics import Platform
 from .limits import MotorLimits
 from .motor import StepperBank, StepperSettings
 from .outputs import CsvStream
 from .sinks import SimulatedMotors, Sink
 from .telemetry.base import Source
-from .telemetry.sample import GameState, TelemetrySample
+from .telemetry.sample import CSV_COLUMNS, GameState, TelemetrySample
 from .values import Target
 from .workspace import WorkspaceLimiter
 
@@ -97,22 +97,6 @@ _COLUMNS: tuple[tuple[str, int], ...] = (
 )
 _WIDTH = sum(w for _, w in _COLUMNS)
 
-ROW_FIELDS: tuple[str, ...] = (
-    "t_s",
-    *(f"{kind}{n}_rad" for kind in ("desired", "commanded", "actual") for n in (1, 2, 3)),
-    *(f"{kind}_{dof}" for kind in ("target", "raw_target") for dof in ("heave_m", "roll_rad", "pitch_rad")),
-    "ax_mps2",
-    "ay_mps2",
-    "az_mps2",
-    "wx_radps",
-    "wy_radps",
-    "wz_radps",
-    "active",
-    "latency_s",
-)
-"""What an observer's row holds, in order (one row per tick; ``target`` after the soft limit,
-``raw_target`` before it; ``active``: 1.0 when telemetry drives the platform)."""
-
 
 MOTORS_COLUMNS = (
     "t_s",
@@ -123,6 +107,16 @@ MOTORS_COLUMNS = (
     "telemetry_active",
 )
 """Columns of ``motors.csv`` (one row per control tick, SI units)."""
+
+ROW_FIELDS: tuple[str, ...] = (
+    *MOTORS_COLUMNS[:13],  # t, desired, commanded, actual, target
+    *(f"raw_target_{dof}" for dof in ("heave_m", "roll_rad", "pitch_rad")),
+    *CSV_COLUMNS[1:7],  # the telemetry sample's accelerations and rates
+    "active",
+    "latency_s",
+)
+"""What an observer's row holds, in order (one row per tick; ``target`` after the soft limit,
+``raw_target`` before it; ``active``: 1.0 when telemetry drives the platform)."""
 
 
 def command_law(
@@ -361,7 +355,6 @@ class Pipeline:
         self._cmd_v = np.zeros(3)
         self._level = 0.0  # 0: park pose .. 1: full cue (the soft start / pause ramp)
         self._gains = Gains()
-        self._estopped = False
         self._resync = False
         self._desired = np.zeros(3)
         self.counters = {
@@ -436,12 +429,13 @@ class Pipeline:
             row = (now, *self._desired, *self.commanded, *self.actual, *ta, *raw.as_array(), *tel, float(active))
             if self.record:
                 self._rows.append(row)
-            for ob in self.observers:
-                ob(self, (*row, lat))
+            if self.observers:
+                observed = (*row, lat)
+                for ob in self.observers:
+                    ob(self, observed)
 
     def _estop_hook(self) -> None:
         """E-stop pressed (any thread): the sink stops at once; the loop stops commanding."""
-        self._estopped = True
         self.sink.estop()
 
     def _estop_reset_hook(self) -> None:
@@ -449,7 +443,6 @@ class Pipeline:
         the motors are at its next tick (it alone touches the solver and the command state)."""
         self.sink.reset_estop()
         self._resync = True
-        self._estopped = False
 
     def _resync_to_actual(self) -> None:
         self._resync = False
@@ -477,12 +470,7 @@ class Pipeline:
         self.counters["limit_violations"] += int(np.any(np.abs(cmd) > self.limits.position))
         self.counters["rate_violations"] += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
         self.commanded = cmd
-        try:
-            act = self.sink.write(now, cmd, self.dt)
-        except DeviceError:
-            if not self._estopped:  # the e-stop landed between this tick's check and the write
-                raise
-            return
+        act = self.sink.write(now, cmd, self.dt)
         self.actual = cmd.copy() if act is None else np.asarray(act, float)
         self.counters["ticks"] += 1
 

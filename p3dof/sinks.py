@@ -34,6 +34,7 @@ class Sink(abc.ABC):
 
     def __init__(self) -> None:
         self.limits: MotorLimits | None = None
+        self.estopped = False
 
     def open(self, limits: MotorLimits) -> None:
         """Start; ``limits`` are the run's motor limits (kept in ``self.limits``)."""
@@ -50,12 +51,15 @@ class Sink(abc.ABC):
         """Counters for the run summary (empty by default)."""
         return {}
 
-    def estop(self) -> None:  # noqa: B027 - optional hook
-        """E-stop pressed: stop at once. May be called from another thread than :meth:`write`; the
-        pipeline stops writing until :meth:`reset_estop`. Default: nothing more."""
+    def estop(self) -> None:
+        """E-stop pressed: stop at once. May be called from another thread than :meth:`write`: a
+        sink ignores (does not send) what :meth:`write` gets from then on, until :meth:`reset_estop`
+        (a write racing the press is not an error). Subclasses stop their hardware and call this."""
+        self.estopped = True
 
-    def reset_estop(self) -> None:  # noqa: B027 - optional hook
+    def reset_estop(self) -> None:
         """E-stop cleared: accept commands again."""
+        self.estopped = False
 
 
 class SimulatedMotors(Sink):
@@ -69,10 +73,13 @@ class SimulatedMotors(Sink):
         self.bank = StepperBank(self.settings)
 
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray:
+        if self.estopped:
+            return self.bank.angles  # held
         return self.bank.update(commanded, dt)
 
     def estop(self) -> None:
         """The model stops dead (as a driver cutting the motors would)."""
+        super().estop()
         self.bank.velocity = np.zeros_like(self.bank.velocity)
 
 

@@ -425,3 +425,47 @@ def test_pose_out_sends_the_forward_kinematics_of_the_actual_angles():
     for bad in ("tcp://1.2.3.4:5", "udp://:5", "udp://127.0.0.1:5?format=xml"):
         with pytest.raises(p3dof.InvalidInputError):
             PoseOut(bad)
+
+
+def test_sinks_send_nothing_after_an_estop():
+    """The e-stop at the sink's depth: a write racing the press is ignored, not sent and not an
+    error; after the reset the sink sends again."""
+    from p3dof.driver.device import DeviceSink
+    from p3dof.driver.emulator import Emulator
+    from p3dof.sinks import SimulatedMotors
+
+    r = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    r.bind(("127.0.0.1", 0))
+    r.settimeout(0.2)
+    sink = UdpStringSink(f"udp-string://127.0.0.1:{r.getsockname()[1]}?format={{m1:0-1000}}")
+    sink.open(MotorLimits())
+    sink.write(0.0, np.array([0.1, 0, 0]), 0.01)
+    sink.estop()
+    sink.write(0.01, np.array([0.2, 0, 0]), 0.01)
+    sink.close()  # no park frame after an e-stop either
+    got = []
+    with pytest.raises(TimeoutError):
+        while True:
+            got.append(r.recv(64))
+    assert got == [b"564"] and sink.sent == 1
+    r.close()
+    sim = SimulatedMotors()
+    sim.open(MotorLimits())
+    for k in range(20):
+        a = sim.write(k * 0.01, np.array([0.3, 0.3, 0.3]), 0.01)
+    assert np.abs(a).max() > 0
+    sim.estop()
+    for k in range(20):
+        assert np.array_equal(sim.write(0.2 + k * 0.01, np.array([0.6, 0.6, 0.6]), 0.01), a)  # held
+    sim.reset_estop()
+    for k in range(20):
+        b = sim.write(0.4 + k * 0.01, np.array([0.6, 0.6, 0.6]), 0.01)
+    assert np.all(b > a)
+    with Emulator("tcp") as emu:
+        dev = DeviceSink(emu.url)
+        dev.open(MotorLimits())
+        dev.estop()
+        dev.write(0.0, np.array([0.2, 0.2, 0.2]), 0.01)  # refused by the device, ignored here
+        assert emu.device.estop and dev.device.stats.setpoints_sent == 0
+        dev.reset_estop()
+        dev.close()

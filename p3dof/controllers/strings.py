@@ -196,11 +196,12 @@ class _StringSink(Sink):
         return self.format.render(a, lim)
 
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
-        self._send(self.frame(commanded))
+        if not self.estopped:  # after an e-stop nothing more is sent (the board holds)
+            self._send(self.frame(commanded))
         return None
 
     def close(self) -> None:
-        if self._last is not None:
+        if self._last is not None and not self.estopped:
             with contextlib.suppress(DeviceError, OSError):
                 self._send(self.format.render(self._last, self._limit()))  # the park frame once more
         self._close()

@@ -795,7 +795,12 @@ class DeviceSink(Sink):
         lost = dev.lost_for()
         if lost > self.grace:
             raise DeviceLostError(self.url, time.monotonic() - lost, lost)
-        dev.send_setpoint(commanded)
+        if not self.estopped:
+            try:
+                dev.send_setpoint(commanded)
+            except DeviceError:
+                if not self.estopped:  # not the e-stop landing between the check and the send
+                    raise
         return dev.positions
 
     def close(self) -> None:
@@ -803,13 +808,15 @@ class DeviceSink(Sink):
             self.device.close(park=self.device.lost_for() == 0.0)
 
     def estop(self) -> None:
-        """ESTOP to the device now (ahead of anything queued); setpoints are refused until reset."""
+        """ESTOP to the device now (ahead of anything queued); setpoints are dropped until reset."""
+        super().estop()
         if self.device is not None:
             self.device.estop()
 
     def reset_estop(self) -> None:
         if self.device is not None:
             self.device.reset_estop()
+        super().reset_estop()
 
     def stats(self) -> dict[str, Any]:
         return self.device.report().as_dict() if self.device else {}

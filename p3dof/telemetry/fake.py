@@ -10,14 +10,15 @@ answers a handshake first and has its own server (:class:`p3dof.telemetry.fake_a
 
 from __future__ import annotations
 
+import functools
 import math
 import socket
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..exceptions import InvalidInputError
+from .fake_ac import FakeUdpGame
 from .generic import encode_generic, parse_layout
 from .replay import SAMPLE_PATH, read_recording
 from .sample import GameState, TelemetrySample
@@ -129,14 +130,14 @@ FAKE_GAMES: dict[str, FakeGame] = {
         "generic-udp",
         "generic-udp",
         4444,
-        lambda s: encode_generic(parse_layout(DEFAULT_GENERIC), s),
+        functools.partial(encode_generic, parse_layout(DEFAULT_GENERIC)),  # parsed once
         "generic UDP text",
     ),
 }
 """The UDP fakes by name (``ac`` is :class:`~p3dof.telemetry.fake_ac.FakeACServer`)."""
 
 
-class FakeUdpSender:
+class FakeUdpSender(FakeUdpGame):
     """Sends the bundled session (or ``samples``) in ``game``'s format to ``host:port`` at ``rate``
     Hz on a thread, looping; ``garbage_every`` sends a malformed datagram every N packets.
 
@@ -178,8 +179,7 @@ class FakeUdpSender:
         self.garbage_every = garbage_every
         self.sent = 0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"fake-{game}", daemon=True)
+        super().__init__(f"fake-{game}")
 
     @property
     def url(self) -> str:
@@ -189,22 +189,7 @@ class FakeUdpSender:
             base += "?" + (self.layout or DEFAULT_GENERIC)
         return base
 
-    def __enter__(self) -> FakeUdpSender:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
-        self.sock.close()
-
-    def _run(self) -> None:
+    def _work(self) -> None:
         next_t = time.monotonic()
         i = 0
         t0 = self.samples[0].t

@@ -13,13 +13,46 @@ import socket
 import struct
 import threading
 import time
+from typing import TypeVar
 
 from . import assetto_corsa as dec
 from .replay import SAMPLE_PATH, read_recording
 from .sample import G, TelemetrySample
 
 
-class FakeACServer:
+class FakeUdpGame:
+    """What every fake game shares: a UDP socket (``self.sock``) and a thread running ``self._work``
+    until :meth:`stop`; usable as a context manager."""
+
+    sock: socket.socket
+
+    def __init__(self, name: str) -> None:
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+
+    def _work(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self: _F) -> _F:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.sock.close()
+
+
+_F = TypeVar("_F", bound=FakeUdpGame)
+
+
+class FakeACServer(FakeUdpGame):
     def __init__(
         self,
         host: str = "127.0.0.1",
@@ -43,27 +76,11 @@ class FakeACServer:
         self.sent = 0
         self._client = None
         self._streaming = False
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._serve, name="fake-ac", daemon=True)
+        super().__init__("fake-ac")
 
     @property
     def url(self) -> str:
         return f"ac-udp://{self.address[0]}:{self.address[1]}"
-
-    def __enter__(self) -> FakeACServer:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
-        self.sock.close()
 
     def _packet(self, i: int) -> bytes:
         s = self.samples[i % len(self.samples)]
@@ -73,7 +90,7 @@ class FakeACServer:
             acc = (float("nan"), acc[1], acc[2])
         return dec.encode_ac_carinfo(s.speed, acc)
 
-    def _serve(self) -> None:
+    def _work(self) -> None:
         next_t = time.monotonic()
         i = 0
         since_handshake = 0

@@ -19,6 +19,7 @@ not numbers ``malformed``); rejected datagrams are counted by reason like every 
 
 from __future__ import annotations
 
+import functools
 import struct
 import time
 from dataclasses import dataclass
@@ -55,8 +56,9 @@ class GenericLayout:
     types: str = ""
     scale: tuple[float, ...] = ()
 
-    @property
+    @functools.cached_property
     def struct(self) -> struct.Struct:
+        """The compiled ``types`` (once per layout, not per datagram)."""
         return struct.Struct(self.types)
 
     def decode(self, data: bytes, arrival: float) -> TelemetrySample:

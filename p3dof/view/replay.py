@@ -92,8 +92,6 @@ class RunReplay:
         loop: Start again at the end.
     """
 
-    replay = True
-
     def __init__(
         self, path: str | Path, platform: Platform | None = None, speed: float = 1.0, loop: bool = True
     ) -> None:

@@ -56,6 +56,8 @@ class RigScene:
         self._plate_fid = self.pm.frame_id("plate")
         self._cyl = [i for i, o in enumerate(self.gm.geometryObjects) if type(o.geometry).__name__ == "Cylinder"]
         self._fk: FKSolution | None = None
+        self._last_key: Any = None
+        self._last_out: list[list[Any]] = []
         self._ik_prev: Any = None
 
     @property
@@ -122,6 +124,9 @@ class RigScene:
     def transforms(self, motor_angles: np.ndarray, target: Target | None = None) -> list[list[Any]]:
         """``[path, matrix (16, column-major)]`` per visual for the motors at ``motor_angles`` [rad]
         and, for the ghost, the plate at the IK pose of ``target`` (saturated into reach)."""
+        key = (tuple(np.asarray(motor_angles, float).tolist()), None if target is None else target.as_array().tolist())
+        if key == self._last_key:  # parked, paused or e-stopped: nothing moved since the last frame
+            return self._last_out
         pin = self._pin
         q = self.configuration(motor_angles)
         pin.forwardKinematics(self.pm.model, self.pm.data, q)
@@ -140,6 +145,7 @@ class RigScene:
             G = sol.pose.homogeneous() @ np.linalg.inv(oMp)
             gT = np.round(np.transpose(G[None] @ Ts[self.ghost], (0, 2, 1)).reshape(-1, 16), 6).tolist()
             out += [[f"{_GHOST}/{self.names[i]}", f] for i, f in zip(self.ghost, gT)]
+        self._last_key, self._last_out = key, out
         return out
 
 

@@ -43,6 +43,7 @@ import numpy as np
 
 from ..controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
 from ..exceptions import InvalidInputError, P3dofError
+from ..pipeline import ROW_FIELDS
 from ..values import Target
 from .hub import ViewHub
 
@@ -50,7 +51,7 @@ log = logging.getLogger("p3dof.view")
 
 __all__ = ["ViewAddress", "ViewServer", "parse_view_address"]
 
-_FIELDS_INDEX: dict[str, int] = {}
+_FIELDS_INDEX: dict[str, int] = {name: i for i, name in enumerate(ROW_FIELDS)}
 
 
 @dataclass(frozen=True)
@@ -563,12 +564,3 @@ def _clean(o: Any) -> Any:
 
 def _dumps(o: Any) -> str:
     return json.dumps(_clean(o), default=_json_default, allow_nan=False)
-
-
-def _init_fields() -> None:
-    from ..pipeline import ROW_FIELDS
-
-    _FIELDS_INDEX.update({name: i for i, name in enumerate(ROW_FIELDS)})
-
-
-_init_fields()
