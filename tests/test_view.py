@@ -563,3 +563,29 @@ def test_save_profile_into_a_rig_files_inline_table(tmp_path):
     assert again.rotation.gain_roll == pytest.approx(0.5)
     with pytest.raises(p3dof.InvalidInputError, match="does not exist"):
         save_profile(tmp_path / "none.toml", prof, table=("cueing", "profile"))
+
+
+def test_channel_gains_act_on_their_own_channel():
+    """heave = 0 silences the heave washout only; rotation = 0 the rotational cue only; tilt = 0
+    the tilt coordination only (each against the same run with all gains at 1)."""
+    from p3dof.cueing import MotionCueing
+
+    s = [TelemetrySample(i * 0.01, (-4.0, 2.0, 3.0 * math.sin(i * 0.05)), (0.2, -0.1, 0.0)) for i in range(300)]
+
+    def run(**live):
+        c = MotionCueing()
+        c.live = (1.0, live.get("heave", 1.0), live.get("tilt", 1.0), live.get("rotation", 1.0))
+        for x in s:
+            c.update(x, 0.01)
+        return c.last
+
+    ref = run()
+    assert all(abs(ref[k]) > 1e-4 for k in ("heave", "roll_tilt", "pitch_tilt", "roll_rot", "pitch_rot"))
+    no_heave, no_tilt, no_rot = run(heave=0.0), run(tilt=0.0), run(rotation=0.0)
+    assert (
+        no_heave["heave"] == 0.0
+        and no_heave["pitch_tilt"] == ref["pitch_tilt"]
+        and no_heave["roll_rot"] == ref["roll_rot"]
+    )
+    assert no_tilt["roll_tilt"] == no_tilt["pitch_tilt"] == 0.0 and no_tilt["roll_rot"] == ref["roll_rot"]
+    assert no_rot["roll_rot"] == no_rot["pitch_rot"] == 0.0 and no_rot["pitch_tilt"] == ref["pitch_tilt"]

@@ -49,6 +49,9 @@ from .hub import ViewHub
 
 log = logging.getLogger("p3dof.view")
 
+STATUS_PERIOD_S = 0.2
+"""How often the status snapshot is rebuilt and sent with a frame [s] (``/api/status`` serves it)."""
+
 __all__ = ["ViewAddress", "ViewServer", "parse_view_address"]
 
 _FIELDS_INDEX: dict[str, int] = {name: i for i, name in enumerate(ROW_FIELDS)}
@@ -163,6 +166,7 @@ class ViewServer:
         self._lat: deque[float] = deque(maxlen=2000)
         self._last_row: tuple[float, ...] | None = None
         self._status: dict[str, Any] = {}
+        self._status_t = -math.inf
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._runner: Any = None
@@ -271,8 +275,11 @@ class ViewServer:
             li = _FIELDS_INDEX["latency_s"]
             self._lat.extend(r[li] for r in rows)
         row = self._last_row
-        self._status = self._make_status(row)
-        msg: dict[str, Any] = {"type": "frame", "status": self._status}
+        msg: dict[str, Any] = {"type": "frame"}
+        now = time.monotonic()
+        if now - self._status_t >= STATUS_PERIOD_S:  # the page shows it a few times a second
+            self._status, self._status_t = self._make_status(row), now
+            msg["status"] = self._status
         if rows:
             step = max(1, len(rows) // 40)  # at most ~40 rows per frame to the browser (1.2 kHz)
             msg["rows"] = [[round(v, 6) for v in r] for r in rows[::step]]
