@@ -111,16 +111,20 @@ def _constant(accel, state=GameState.DRIVING, T=6.0, dt=0.01):
 
 @pytest.mark.parametrize("game", sorted(FAKE_GAMES))
 def test_braking_lowers_the_nose_and_a_left_turn_the_right_side(game):
-    """End to end through each game's own format: ISO conventions survive the encoding."""
-    for accel, check in (
-        ((-7.0, 0.0, 0.0), lambda r: r[1] > math.radians(3)),  # braking: + pitch
-        ((0.0, 7.0, 0.0), lambda r: r[0] > math.radians(3)),
-    ):  # left turn: + roll
-        port = _free_udp_port()
-        sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, samples=_constant(accel))
-        rep = _udp_run(sender.url, sender, duration=3.0)
-        roll, pitch = rep.target[-30:, 1].mean(), rep.target[-30:, 2].mean()
-        assert check((roll, pitch)), (game, accel, roll, pitch)
+    """End to end through each game's own format: ISO conventions survive the encoding. One run:
+    2.5 s of braking, then a left turn."""
+    brake = _constant((-7.0, 0.0, 0.0), T=2.5)
+    turn = [
+        TelemetrySample(2.5 + s.t, (0.0, 7.0, 0.0), (0, 0, 0), (0, 0, 0), 20.0) for s in _constant((0, 0, 0), T=3.0)
+    ]
+    port = _free_udp_port()
+    sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, samples=brake + turn)
+    rep = _udp_run(sender.url, sender, duration=5.0)
+    braking = (rep.t > 1.9) & (rep.t < 2.4)
+    roll_b, pitch_b = rep.target[braking, 1].mean(), rep.target[braking, 2].mean()
+    roll, pitch = rep.target[-30:, 1].mean(), rep.target[-30:, 2].mean()
+    assert pitch_b > math.radians(3) and abs(roll_b) < math.radians(1), (game, "braking", roll_b, pitch_b)  # + pitch
+    assert roll > math.radians(3), (game, "left turn", roll, pitch)  # + roll: right side down
 
 
 def test_paused_state_stops_motion_over_generic_udp():

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import InvalidInputError
+from ..exceptions import InvalidInputError, OutputError
 from ..kinematics import Platform
 from ..pipeline import RunSummary
 from ._common import (
@@ -317,6 +318,32 @@ def cmd_fake_ac(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_dcs_export(args: argparse.Namespace) -> int:
+    """Copy the bundled DCS exporter into DCS's Scripts folder (or say where it is)."""
+    import shutil
+
+    from ..telemetry.dcs import DCS_EXPORT_LUA
+
+    line = "dofile(lfs.writedir()..[[Scripts\\p3dof_export.lua]])"
+    if args.to is None:
+        print(f"the DCS exporter script: {DCS_EXPORT_LUA}")
+        print(
+            "copy it to <Saved Games>\\DCS\\Scripts\\ (or run: p3dof dcs-export --to DIR) and add to Export.lua there:"
+        )
+    else:
+        if not os.path.isdir(args.to):
+            raise OutputError(f"{args.to}: not a directory (DCS's Scripts folder is <Saved Games>\\DCS\\Scripts)")
+        dest = os.path.join(args.to, "p3dof_export.lua")
+        try:
+            shutil.copyfile(DCS_EXPORT_LUA, dest)
+        except OSError as e:
+            raise OutputError(f"cannot write {dest}: {e.strerror or e}") from None
+        print(f"wrote {dest}; now add this line to Export.lua in the same folder (create it if missing):")
+    print(f"  {line}")
+    print("then run: p3dof run --source dcs://0.0.0.0:7788 (edit P3DOF_HOST in the script for another computer)")
+    return EXIT_OK
+
+
 def cmd_fake_game(args: argparse.Namespace) -> int:
     """Stream the bundled session in a game's UDP format (``ac``: the fake AC server)."""
     from ..telemetry.fake import FAKE_GAMES, FakeUdpSender
@@ -475,6 +502,12 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--duration", type=positive, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     p.set_defaults(func=cmd_fake_game)
+
+    p = sub.add_parser("dcs-export", help="install the bundled DCS World exporter script (dcs:// source)")
+    p.add_argument(
+        "--to", metavar="DIR", help="DCS's Scripts folder to copy p3dof_export.lua into (default: print its path)"
+    )
+    p.set_defaults(func=cmd_dcs_export)
 
     p = sub.add_parser("fake-ac", help="a fake Assetto Corsa UDP telemetry server (replays the bundled session)")
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")

@@ -9,6 +9,10 @@ registry of URL schemes (:data:`SOURCES`) that :func:`open_source` uses.
 ``forza://[HOST]:PORT``    Forza Data Out listener (Sled / Dash / FH4-5), default port 5300
 ``outsim://[HOST]:PORT``   LFS / BeamNG OutSim listener, default port 4123
 ``f1://[HOST]:PORT``       EA Sports F1 23 / 24 / 25 UDP telemetry, default port 20777
+``pcars2://[HOST]:PORT``   Project CARS 2 / Automobilista 2 UDP (patch 5), default port 5606
+``codemasters://[HOST]:P`` DiRT Rally 2.0 / DiRT 4 / GRID ``extradata=3`` UDP, default port 20777
+``xplane://[HOST]:PORT``   X-Plane 11 / 12 Data Output (rows 1, 3, 16, 17, 21), default port 49000
+``dcs://[HOST]:PORT``      DCS World through the bundled ``p3dof_export.lua``, default port 7788
 ``generic-udp://...``      a datagram layout given in the URL (``?fields=t,ax,ay,az&scale=...``)
 =========================  =====================================================================
 """
@@ -50,6 +54,14 @@ SOURCES.add("ac-shm", "p3dof.telemetry.assetto_corsa:ACSharedMemorySource", help
 SOURCES.add("forza", "p3dof.telemetry.forza:ForzaSource", help="forza://[HOST]:5300 Forza Data Out")
 SOURCES.add("outsim", "p3dof.telemetry.outsim:OutSimSource", help="outsim://[HOST]:4123 LFS / BeamNG OutSim")
 SOURCES.add("f1", "p3dof.telemetry.f1:F1Source", help="f1://[HOST]:20777 EA F1 23 / 24 / 25 UDP")
+SOURCES.add("pcars2", "p3dof.telemetry.pcars2:PCars2Source", help="pcars2://[HOST]:5606 Project CARS 2 / AMS2 UDP")
+SOURCES.add(
+    "codemasters",
+    "p3dof.telemetry.codemasters:CodemastersSource",
+    help="codemasters://[HOST]:20777 DiRT / GRID extradata=3",
+)
+SOURCES.add("xplane", "p3dof.telemetry.xplane:XPlaneSource", help="xplane://[HOST]:49000 X-Plane 11/12 Data Output")
+SOURCES.add("dcs", "p3dof.telemetry.dcs:DcsSource", help="dcs://[HOST]:7788 DCS World (bundled p3dof_export.lua)")
 SOURCES.add(
     "generic-udp",
     "p3dof.telemetry.generic:GenericUdpSource",

@@ -38,6 +38,7 @@ __all__ = [
     "HEADER",
     "MOTION_SIZE",
     "F1Source",
+    "WorldVectorKinematics",
     "decode_header",
     "encode_f1_header",
     "encode_f1_lapdata",
@@ -99,16 +100,31 @@ def _basis(
     return f, left, _unit(u)
 
 
-class _Kinematics:
-    """Accelerations and rates of the player's car from consecutive motion packets."""
+class WorldVectorKinematics:
+    """Accelerations and rates of a car from consecutive samples of its world velocity and its
+    forward / right direction vectors (EGO-engine games: F1, DiRT, GRID). Dot products only, so no
+    handedness or sign convention of the game's world enters; the world's up axis is +Y."""
 
     def __init__(self) -> None:
         self.prev: tuple[float, tuple[float, float, float], tuple[tuple[float, float, float], ...]] | None = None
 
-    def sample(self, t: float, car: tuple[float, ...], state: GameState) -> TelemetrySample:
-        require_finite("F1 motion", car[:6] + car[12:])
-        vel = (car[3], car[4], car[5])
-        basis = _basis((car[6] * _N, car[7] * _N, car[8] * _N), (car[9] * _N, car[10] * _N, car[11] * _N))
+    def reset(self) -> None:
+        """Start the derivatives again (a flashback, a restart: the next sample gives zeros)."""
+        self.prev = None
+
+    def sample(
+        self,
+        t: float,
+        vel: tuple[float, float, float],
+        fwd: tuple[float, float, float],
+        right: tuple[float, float, float],
+        yaw: float,
+        state: GameState,
+    ) -> TelemetrySample:
+        require_finite("world vectors", (t, *vel, *fwd, *right, yaw))
+        if self.prev is not None and t < self.prev[0]:
+            self.prev = None
+        basis = _basis(fwd, right)
         f, left, u = basis
         accel = (0.0, 0.0, 0.0)
         rates = (0.0, 0.0, 0.0)
@@ -130,7 +146,7 @@ class _Kinematics:
             t=t,
             accel=accel,
             angular_velocity=rates,
-            orientation=(roll, pitch, car[15]),
+            orientation=(roll, pitch, yaw),
             speed=math.sqrt(_dot(vel, vel)),
             state=state,
         )
@@ -146,7 +162,7 @@ class F1Source(UdpListener):
 
     def __init__(self, host: str, port: int, url: str) -> None:
         super().__init__(host, port, url)
-        self._kin = _Kinematics()
+        self._kin = WorldVectorKinematics()
         self._paused = False
         self._in_pit = False
         self.ignored = 0
@@ -162,9 +178,15 @@ class F1Source(UdpListener):
             raise TelemetryError("not_motion", f"packet id {pid}")
         if len(data) != MOTION_SIZE:
             raise TelemetryError("bad_size", f"F1 motion packet of {len(data)} bytes; expected {MOTION_SIZE}")
-        if self._kin.prev is not None and t < self._kin.prev[0]:
-            self._kin.prev = None  # a flashback or a new session: start the derivatives again
-        return self._kin.sample(t, _car(data, player), self._state())
+        c = _car(data, player)
+        return self._kin.sample(  # a flashback (time going back) starts the derivatives again
+            t,
+            (c[3], c[4], c[5]),
+            (c[6] * _N, c[7] * _N, c[8] * _N),
+            (c[9] * _N, c[10] * _N, c[11] * _N),
+            c[15],
+            self._state(),
+        )
 
     def _other(self, data: bytes) -> None:
         """Session and lap data: the paused / in-pit state (bad ones are counted rejections)."""

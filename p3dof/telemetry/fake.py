@@ -62,24 +62,22 @@ def _outsim(s: TelemetrySample) -> bytes:
     )
 
 
-class _F1Car:
-    """Integrates a car from ISO samples (acceleration and rates in car axes) into the world motion
-    F1 sends: velocity and forward/right vectors in a Y-up world (X east, Y up, Z north)."""
+class _WorldCar:
+    """Integrates a vehicle from ISO samples (acceleration and rates in car axes) into its world
+    motion: ``R`` (columns forward, left, up) and velocity ``v`` / position ``p`` in a right-handed
+    (east, north, up) world; the games' fakes turn that into their own frames."""
 
-    def __init__(self, fmt: int = 2024) -> None:
+    def __init__(self) -> None:
         import numpy as np
 
         self.np = np
-        self.fmt = fmt
         self.R = np.eye(3)[:, [1, 0, 2]] * np.array([1.0, -1.0, 1.0])  # f = north, l = west, u = up
         self.v = np.zeros(3)
         self.p = np.zeros(3)
         self.t: float | None = None
 
-    def __call__(self, s: TelemetrySample) -> bytes:
+    def step(self, s: TelemetrySample) -> None:
         np = self.np
-        from .f1 import encode_f1_motion
-
         if self.t is not None and 0 < s.t - self.t < 0.5:
             dt = s.t - self.t
             w = np.asarray(s.angular_velocity, float) * dt
@@ -92,21 +90,122 @@ class _F1Car:
             self.p = self.p + self.v * dt
         self.t = s.t
 
-        def f1(x: object) -> tuple[float, float, float]:  # physical (east, north, up) -> F1 (X, Y, Z)
-            a = np.asarray(x, float)
-            return (float(a[0]), float(a[2]), float(a[1]))
+    def ego(self, x: object) -> tuple[float, float, float]:
+        """A physical (east, north, up) vector in the EGO games' world (X east, Y up, Z north)."""
+        a = self.np.asarray(x, float)
+        return (float(a[0]), float(a[2]), float(a[1]))
 
+    def aviation(self) -> tuple[float, float, float, tuple[float, float, float]]:
+        """(heading, pitch, bank) [rad] and the velocity (north, east, down) [m/s]."""
+        np = self.np
+        to_ned = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+        Rb = to_ned @ self.R @ np.diag([1.0, -1.0, -1.0])  # aviation body (fwd, right, down) -> NED
+        theta = -math.asin(max(-1.0, min(1.0, float(Rb[2, 0]))))
+        psi = math.atan2(float(Rb[1, 0]), float(Rb[0, 0])) % (2 * math.pi)
+        phi = math.atan2(float(Rb[2, 1]), float(Rb[2, 2]))
+        v = to_ned @ self.v
+        return psi, theta, phi, (float(v[0]), float(v[1]), float(v[2]))
+
+
+class _F1Car(_WorldCar):
+    """F1 motion packets: velocity and forward/right vectors in a Y-up world (X east, Y up, Z north)."""
+
+    def __init__(self, fmt: int = 2024) -> None:
+        super().__init__()
+        self.fmt = fmt
+
+    def __call__(self, s: TelemetrySample) -> bytes:
+        from .f1 import encode_f1_motion
+
+        self.step(s)
         f, left = self.R[:, 0], self.R[:, 1]
         return encode_f1_motion(
             self.fmt,
             s.t,
-            f1(self.p),
-            f1(self.v),
-            f1(f),
-            f1(-left),
+            self.ego(self.p),
+            self.ego(self.v),
+            self.ego(f),
+            self.ego(-left),
             (s.accel[1] / 9.80665, s.accel[0] / 9.80665, s.accel[2] / 9.80665),
             (s.orientation[2], s.orientation[1], s.orientation[0]),
         )
+
+
+class _CodemastersCar(_WorldCar):
+    """DiRT extradata=3 packets: the same world vectors as F1, as 66 floats."""
+
+    def __call__(self, s: TelemetrySample) -> bytes:
+        from .codemasters import encode_codemasters
+
+        self.step(s)
+        f, left = self.R[:, 0], self.R[:, 1]
+        pits = 2.0 if s.state == GameState.IN_PIT else 0.0
+        return encode_codemasters(s.t, self.ego(self.v), self.ego(-left), self.ego(f), self.ego(self.p), pits)
+
+
+class _XPlane(_WorldCar):
+    """X-Plane DATA rows 1, 3, 16, 17, 21 of the integrated vehicle."""
+
+    def __call__(self, s: TelemetrySample) -> bytes:
+        from .xplane import KT, encode_xplane
+
+        self.step(s)
+        psi, theta, phi, (vn, ve, vd) = self.aviation()
+        wx, wy, wz = s.angular_velocity
+        t = s.t if s.state == GameState.DRIVING else getattr(self, "t_paused", s.t)  # paused: the clock stops
+        if s.state == GameState.DRIVING:
+            self.t_paused = s.t
+        return encode_xplane(
+            {
+                1: (0.0, t, t),
+                3: (0.0, 0.0, s.speed / KT),
+                16: (-wy, wx, -wz),  # Q, P, R
+                17: (math.degrees(theta), math.degrees(phi), math.degrees(psi), math.degrees(psi)),
+                21: (float(self.p[0]), float(self.p[2]), float(-self.p[1]), ve, -vd, -vn),
+            }
+        )
+
+
+class _Dcs(_WorldCar):
+    """The exporter script's datagrams for the integrated vehicle (positions as latitude/longitude)."""
+
+    LAT0, LON0, ALT0 = 41.9, 41.8, 1500.0
+
+    def __call__(self, s: TelemetrySample) -> bytes:
+        from .dcs import EARTH_RADIUS, encode_dcs
+
+        self.step(s)
+        if s.state == GameState.MENU:
+            return b"p3dof-dcs 1 menu"
+        psi, theta, phi, _v = self.aviation()
+        lat = self.LAT0 + math.degrees(float(self.p[1]) / EARTH_RADIUS)
+        lon = self.LON0 + math.degrees(float(self.p[0]) / (EARTH_RADIUS * math.cos(math.radians(lat))))
+        t = s.t if s.state == GameState.DRIVING else getattr(self, "t_paused", s.t)
+        if s.state == GameState.DRIVING:
+            self.t_paused = s.t
+        return encode_dcs(t, lat, lon, self.ALT0 + float(self.p[2]), psi, theta, phi, s.speed)
+
+
+class _PCars2:
+    """pCARS2 telemetry packets, and a game-state packet every 20 packets and on each change."""
+
+    STATE = {GameState.DRIVING: 2, GameState.PAUSED: 3, GameState.MENU: 1, GameState.IN_PIT: 2}
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.last: GameState | None = None
+
+    def __call__(self, s: TelemetrySample) -> list[bytes]:
+        from .pcars2 import encode_pcars2_state, encode_pcars2_telemetry, iso_to_pcars2
+
+        acc, w, ori = iso_to_pcars2(s)
+        out = []
+        if self.n % 20 == 0 or s.state != self.last:
+            out.append(encode_pcars2_state(self.STATE[s.state], self.n))
+        self.last = s.state
+        out.append(encode_pcars2_telemetry(acc, w, ori, s.speed, self.n))
+        self.n += 1
+        return out
 
 
 @dataclass(frozen=True)
@@ -116,7 +215,7 @@ class FakeGame:
     name: str
     scheme: str
     port: int
-    encode: Callable[[TelemetrySample], bytes]
+    encode: Callable[[TelemetrySample], bytes | list[bytes]]
     what: str
 
 
@@ -126,6 +225,10 @@ FAKE_GAMES: dict[str, FakeGame] = {
     "forza": FakeGame("forza", "forza", 5300, _forza, "Forza Data Out (Sled, 232 B)"),
     "outsim": FakeGame("outsim", "outsim", 4123, _outsim, "LFS / BeamNG OutSim (64 B)"),
     "f1": FakeGame("f1", "f1", 20777, lambda s: b"", "EA F1 24 motion packets (1349 B)"),
+    "pcars2": FakeGame("pcars2", "pcars2", 5606, lambda s: b"", "Project CARS 2 / AMS2 telemetry (538 B) + game state"),
+    "codemasters": FakeGame("codemasters", "codemasters", 20777, lambda s: b"", "DiRT extradata=3 (264 B)"),
+    "xplane": FakeGame("xplane", "xplane", 49000, lambda s: b"", "X-Plane DATA rows 1, 3, 16, 17, 21"),
+    "dcs": FakeGame("dcs", "dcs", 7788, lambda s: b"", "DCS World p3dof_export.lua datagrams"),
     "generic-udp": FakeGame(
         "generic-udp",
         "generic-udp",
@@ -169,8 +272,9 @@ class FakeUdpSender(FakeUdpGame):
             def encode(s: TelemetrySample) -> bytes:
                 return encode_generic(lay, s)
 
-        if game == "f1":
-            encode = _F1Car()
+        stateful = {"f1": _F1Car, "pcars2": _PCars2, "codemasters": _CodemastersCar, "xplane": _XPlane, "dcs": _Dcs}
+        if game in stateful:
+            encode = stateful[game]()  # these keep state between packets: one per sender
         self._encode = encode
         self.host = host
         self.port = self.game.port if port is None else port
@@ -199,7 +303,9 @@ class FakeUdpSender(FakeUdpGame):
             lap = i // len(self.samples)
             s = TelemetrySample(s.t + lap * span, s.accel, s.angular_velocity, s.orientation, s.speed, s.state)
             try:
-                self.sock.sendto(self._encode(s), (self.host, self.port))
+                packets = self._encode(s)
+                for packet in packets if isinstance(packets, list) else [packets]:
+                    self.sock.sendto(packet, (self.host, self.port))
                 if self.garbage_every and (i + 1) % self.garbage_every == 0:
                     self.sock.sendto(b"\x00garbage\xff", (self.host, self.port))
             except OSError:

@@ -1,0 +1,153 @@
+"""Project CARS 2 / Automobilista 2 UDP telemetry (``pcars2://[HOST]:5606``), SMS "patch 5" format.
+
+Layout (Slightly Mad Studios' ``SMS_UDP_Definitions.hpp``, UDP protocol version 2, "Project CARS 2"
+setting in AMS2; little-endian, packed; as transcribed in CrewChief V4's
+``PCars2/PCars2UDPTelemetryDataStruct.cs``; also in ``docs/telemetry.md``):
+
+* every packet starts with a 12-byte base: ``uint32 mPacketNumber``, ``uint32
+  mCategoryPacketNumber``, ``uint8 mPartialPacketIndex``, ``uint8 mPartialPacketNumber``, ``uint8
+  mPacketType``, ``uint8 mPacketVersion``;
+* telemetry (``mPacketType`` 0, 538 bytes): ``float sSpeed`` [m/s] at 36, ``float
+  sOrientation[3]`` at 52 [rad], ``sLocalVelocity[3]`` at 64 [m/s], ``sWorldVelocity[3]`` at 76,
+  ``sAngularVelocity[3]`` at 88 [rad/s], ``sLocalAcceleration[3]`` at 100 [m/s^2],
+  ``sWorldAcceleration[3]`` at 112; no time stamp (p3dof uses the arrival time);
+* game state (``mPacketType`` 4, 24 bytes): ``uint16 mBuildVersionNumber`` at 12, ``uint8
+  mGameState`` at 14 whose low 3 bits are the game state (0 exited, 1 front end, 2 playing,
+  3 paused, 4 in a menu with time ticking, 5 restarting, 6 replay, 7 front-end replay) and high
+  bits the session state. Sent every 5-10 s and on every change.
+
+Axes. The spec gives no frame. Two public dashboards read the longitudinal acceleration as
+``-LocalAcceleration[2]`` (forward is -Z), and CrewChief's pCARS2 spotter (which tells drivers on
+which side a car is, so its geometry is checked by use) treats, at heading 0, -Z as ahead and +X as
+the left: the world is left-handed with Y up, and the car's local frame is that frame turned with
+the car. So ISO (forward, left, up) = (-Z, X, Y) for vectors, and for the angular velocity (an axial
+vector, the mirror flips it) (wZ, -wX, -wY). If a game version disagrees, the cueing profile's
+``invert_pitch`` / ``invert_roll`` flip a channel.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+
+from .base import UdpListener
+from .sample import GameState, TelemetryError, TelemetrySample, require_finite
+
+__all__ = [
+    "GAME_STATES",
+    "PCARS2_TELEMETRY_SIZE",
+    "PCars2Source",
+    "decode_pcars2_telemetry",
+    "encode_pcars2_state",
+    "encode_pcars2_telemetry",
+    "iso_to_pcars2",
+]
+
+BASE = struct.Struct("<IIBBBB")  # 12 bytes
+VECTORS = struct.Struct("<18f")  # sOrientation .. sWorldAcceleration, from byte 52
+SPEED_OFFSET = 36
+VECTORS_OFFSET = 52
+PCARS2_TELEMETRY_SIZE = 538
+STATE_SIZE = 24
+TELEMETRY, GAME_STATE = 0, 4
+GAME_STATES = {
+    0: GameState.MENU,  # exited
+    1: GameState.MENU,  # front end
+    2: GameState.DRIVING,
+    3: GameState.PAUSED,
+    4: GameState.MENU,  # in-game menu, time ticking
+    5: GameState.PAUSED,  # restarting
+    6: GameState.PAUSED,  # replay
+    7: GameState.MENU,  # front-end replay
+}
+
+
+def decode_pcars2_telemetry(data: bytes, t: float, state: GameState = GameState.DRIVING) -> TelemetrySample:
+    """A telemetry packet (type 0) -> sample at arrival time ``t`` [s] (axes: module docstring).
+
+    Raises:
+        TelemetryError: ``bad_size``, ``bad_type``, ``nonfinite``.
+    """
+    if len(data) != PCARS2_TELEMETRY_SIZE:
+        raise TelemetryError("bad_size", f"pCARS2 telemetry of {len(data)} bytes; expected {PCARS2_TELEMETRY_SIZE}")
+    ptype = data[10]
+    if ptype != TELEMETRY:
+        raise TelemetryError("bad_type", f"pCARS2 packet type {ptype} is not telemetry (0)")
+    (speed,) = struct.unpack_from("<f", data, SPEED_OFFSET)
+    v = VECTORS.unpack_from(data, VECTORS_OFFSET)
+    require_finite("pCARS2 telemetry", (speed, *v[:3], *v[9:15]))
+    ox, oy, oz = v[0:3]
+    wx, wy, wz = v[9:12]
+    ax, ay, az = v[12:15]
+    return TelemetrySample(
+        t=t,
+        accel=(-az, ax, ay),
+        angular_velocity=(wz, -wx, -wy),
+        orientation=(oz, -ox, -oy),
+        speed=abs(speed),
+        state=state,
+    )
+
+
+class PCars2Source(UdpListener):
+    """pCARS2 / AMS2 listener: telemetry packets become samples, game-state packets set the state
+    (paused, menus, replays stop the motion); the other packet types are ignored."""
+
+    game = "Project CARS 2 / AMS2"
+    default_port = 5606
+
+    def __init__(self, host: str, port: int, url: str) -> None:
+        super().__init__(host, port, url)
+        self._state = GameState.DRIVING
+        self.ignored = 0
+
+    def handles(self, data: bytes) -> bool:
+        if len(data) < BASE.size or data[10] == TELEMETRY:
+            return False
+        if data[10] == GAME_STATE:
+            if len(data) != STATE_SIZE:
+                self.stats.received += 1
+                self._reject("bad_size", f"pCARS2 game state of {len(data)} bytes; expected {STATE_SIZE}")
+            else:
+                self._state = GAME_STATES[data[14] & 7]
+            return True
+        if data[10] <= 8:  # race, participants, timings, weather, names, time stats: not motion
+            self.ignored += 1
+            return True
+        return False
+
+    def decode(self, data: bytes) -> TelemetrySample:
+        return decode_pcars2_telemetry(data, time.monotonic() - self._t0, self._state)
+
+
+# ------------------------------------------------------------------------- encoders (tests, fakes)
+def encode_pcars2_telemetry(
+    accel_local: tuple[float, float, float],
+    angvel_local: tuple[float, float, float],
+    orientation: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    speed: float = 0.0,
+    packet: int = 0,
+) -> bytes:
+    """A telemetry packet with the game's own local vectors (X, Y, Z; see the module docstring)."""
+    b = bytearray(PCARS2_TELEMETRY_SIZE)
+    BASE.pack_into(b, 0, packet, packet, 1, 1, TELEMETRY, 2)
+    struct.pack_into("<f", b, SPEED_OFFSET, speed)
+    world_v = (0.0, 0.0, -speed)
+    VECTORS.pack_into(b, VECTORS_OFFSET, *orientation, 0.0, 0.0, -speed, *world_v, *angvel_local, *accel_local, 0, 0, 0)
+    return bytes(b)
+
+
+def encode_pcars2_state(game_state: int, packet: int = 0, session_state: int = 5) -> bytes:
+    """A 24-byte game-state packet (``game_state`` 0..7 as in :data:`GAME_STATES`)."""
+    b = bytearray(STATE_SIZE)
+    BASE.pack_into(b, 0, packet, packet, 1, 1, GAME_STATE, 2)
+    struct.pack_into("<HB", b, 12, 1234, (game_state & 7) | (session_state << 4))
+    return bytes(b)
+
+
+def iso_to_pcars2(s: TelemetrySample) -> tuple[tuple[float, float, float], ...]:
+    """The game's local (accel, angular velocity, orientation) of an ISO sample (the decoder's inverse)."""
+    ax, ay, az = s.accel
+    wx, wy, wz = s.angular_velocity
+    roll, pitch, yaw = s.orientation
+    return (ay, az, -ax), (-wy, -wz, wx), (-pitch, -yaw, roll)
