@@ -502,6 +502,9 @@ class Pipeline:
         rep.summary.interrupted = interrupted
         return rep
 
+    replay_tail = 1.0
+    """Seconds a wall-clock run of a recording goes on after its last sample (then it parks)."""
+
     def run_realtime(self, duration: float | None = None, park_timeout: float = 10.0) -> RunReport:
         """On the monotonic clock; Ctrl-C (KeyboardInterrupt) parks the platform and returns.
 
@@ -520,6 +523,8 @@ class Pipeline:
         interrupted = False
         try:
             while (duration is None or k * self.dt <= duration) and not self._stop_requested.is_set():
+                if self.source.replay and self.source.exhausted and k * self.dt > self.source.duration + self.replay_tail:
+                    break  # a recording played on the wall clock (file://, ibt://) ends after its last sample
                 due = wall0 + k * self.dt
                 now = time.monotonic()
                 if now < due:

@@ -348,11 +348,24 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
     """Stream the bundled session in a game's UDP format (``ac``: the fake AC server)."""
     from ..telemetry.fake import FAKE_GAMES, FakeUdpSender
 
+    args.rate_given, args.rate = args.rate, args.rate or 100.0
     if args.game == "ac":
         args.port = 9996 if args.port is None else args.port
         return cmd_fake_ac(args)
     if args.layout is not None and args.game != "generic-udp":
         raise InvalidInputError("--layout", args.layout, "only for generic-udp")
+    from ..telemetry.fake_shm import SHM_GAMES, FakeSharedMemoryGame
+
+    if args.game in SHM_GAMES:
+        import tempfile
+
+        directory = args.dir or os.path.join(tempfile.gettempdir(), f"p3dof-fake-{args.game}")
+        fake = FakeSharedMemoryGame(args.game, directory, rate=args.rate_given)
+        print(f"fake {args.game} shared memory: the bundled session at {fake.rate:g} Hz into {directory}; read it with:")
+        print(f"  p3dof run --source '{fake.url}'", flush=True)
+        return _serve(fake, args.duration, lambda: say(f"wrote {fake.sent} updates"))
+    if args.dir is not None:
+        raise InvalidInputError("--dir", args.dir, f"only for the shared-memory games ({', '.join(SHM_GAMES)})")
     sender = FakeUdpSender(args.game, args.host, args.port, rate=args.rate, layout=args.layout)
     print(
         f"fake {FAKE_GAMES[args.game].what}: the bundled session at {args.rate:g} Hz to UDP "
@@ -360,16 +373,21 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         flush=True,
     )
     print(f"  p3dof run --source '{sender.url}'", flush=True)
-    sender.start()
+    return _serve(sender, args.duration, lambda: say(f"sent {sender.sent} packets"))
+
+
+def _serve(fake: Any, duration: float | None, report: Any) -> int:
+    """Run a fake game until ``duration`` [s] or Ctrl-C / SIGTERM, then stop it and report."""
+    fake.start()
     try:
-        end = time.monotonic() + (args.duration if args.duration else math.inf)
+        end = time.monotonic() + (duration if duration else math.inf)
         while time.monotonic() < end:
             time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     finally:
-        sender.stop()
-    say(f"sent {sender.sent} packets")
+        fake.stop()
+    report()
     return EXIT_OK
 
 
@@ -493,10 +511,20 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser(
         "fake-game", help="stream the bundled session in a game's own UDP format (try run --source without the game)"
     )
-    p.add_argument("game", choices=["ac", *FAKE_GAMES], help="which game's format")
+    from ..telemetry.fake_shm import SHM_GAMES
+
+    p.add_argument("game", choices=["ac", *FAKE_GAMES, *SHM_GAMES], help="which game's format")
     p.add_argument("--host", default="127.0.0.1", help="where to send (ac: where to listen); default 127.0.0.1")
     p.add_argument("--port", type=port, metavar="PORT", help="UDP port (default: the game's own)")
-    p.add_argument("--rate", type=ranged(1.0, 1000.0, "Hz"), default=100.0, metavar="HZ", help="packet rate [Hz]")
+    p.add_argument(
+        "--rate",
+        type=ranged(1.0, 1000.0, "Hz"),
+        metavar="HZ",
+        help="packet / update rate [Hz] (default 100; shared memory: the game's own, e.g. iRacing 60)",
+    )
+    p.add_argument(
+        "--dir", metavar="DIR", help="shared-memory games: where to write the memory files (default: a temp folder)"
+    )
     p.add_argument(
         "--layout", metavar="QUERY", help="generic-udp only: the layout, e.g. 'fields=t,ax,ay&scale=1,0.102,0.102'"
     )

@@ -6,6 +6,11 @@ registry of URL schemes (:data:`SOURCES`) that :func:`open_source` uses.
 ``file://PATH``            replay of a recording (CSV, optionally .gz; see ``docs/telemetry.md``)
 ``ac-udp://HOST:9996``     Assetto Corsa remote telemetry (UDP client: handshake, subscribe, dismiss)
 ``ac-shm://``              Assetto Corsa shared memory (Windows only)
+``acc-shm://``             Assetto Corsa Competizione shared memory (Windows only)
+``rf2-shm://[?id=N]``      rFactor 2 / Le Mans Ultimate, rF2 shared memory plugin (Windows only)
+``r3e-shm://``             RaceRoom shared memory (Windows only)
+``iracing://``             iRacing SDK memory map (Windows only)
+``ibt://PATH``             replay of an iRacing ``.ibt`` telemetry file (any OS)
 ``forza://[HOST]:PORT``    Forza Data Out listener (Sled / Dash / FH4-5), default port 5300
 ``outsim://[HOST]:PORT``   LFS / BeamNG OutSim listener, default port 4123
 ``f1://[HOST]:PORT``       EA Sports F1 23 / 24 / 25 UDP telemetry, default port 20777
@@ -51,6 +56,17 @@ SOURCES.add("sample", "p3dof.telemetry.replay:ReplaySource", help="the bundled 5
 SOURCES.add("file", "p3dof.telemetry.replay:ReplaySource", help="file://PATH: a recording (.csv, .csv.gz)")
 SOURCES.add("ac-udp", "p3dof.telemetry.assetto_corsa:ACUdpSource", help="ac-udp://HOST:9996 Assetto Corsa UDP")
 SOURCES.add("ac-shm", "p3dof.telemetry.assetto_corsa:ACSharedMemorySource", help="ac-shm:// Assetto Corsa (Windows)")
+SOURCES.add(
+    "acc-shm",
+    "p3dof.telemetry.assetto_corsa:ACCSharedMemorySource",
+    help="acc-shm:// Assetto Corsa Competizione (Windows)",
+)
+SOURCES.add(
+    "rf2-shm", "p3dof.telemetry.rfactor2:RF2SharedMemorySource", help="rf2-shm:// rFactor 2 / LMU plugin (Windows)"
+)
+SOURCES.add("r3e-shm", "p3dof.telemetry.raceroom:R3ESharedMemorySource", help="r3e-shm:// RaceRoom (Windows)")
+SOURCES.add("iracing", "p3dof.telemetry.iracing:IRacingSource", help="iracing:// iRacing SDK memory map (Windows)")
+SOURCES.add("ibt", "p3dof.telemetry.iracing:IbtSource", help="ibt://PATH replay of an iRacing .ibt file")
 SOURCES.add("forza", "p3dof.telemetry.forza:ForzaSource", help="forza://[HOST]:5300 Forza Data Out")
 SOURCES.add("outsim", "p3dof.telemetry.outsim:OutSimSource", help="outsim://[HOST]:4123 LFS / BeamNG OutSim")
 SOURCES.add("f1", "p3dof.telemetry.f1:F1Source", help="f1://[HOST]:20777 EA F1 23 / 24 / 25 UDP")

@@ -11,15 +11,16 @@ from __future__ import annotations
 import contextlib
 import socket
 import struct
-import sys
 import time
 from typing import Any
 
 from .base import Source, host_port, log, udp_socket
 from .sample import DEFAULT_SIGNS, AxisSigns, G, GameState, TelemetryError, TelemetrySample
+from .shm import SharedMemorySource
 
 __all__ = [
     "AC_PORT",
+    "ACCSharedMemorySource",
     "ACSharedMemorySource",
     "ACUdpSource",
     "decode_ac_carinfo",
@@ -284,48 +285,38 @@ class ACUdpSource(Source):
         return out
 
 
-class ACSharedMemorySource(Source):
-    """Assetto Corsa shared memory (``Local\\acpmf_physics`` and ``Local\\acpmf_graphics``)."""
+class ACSharedMemorySource(SharedMemorySource):
+    """Assetto Corsa shared memory (``Local\\acpmf_physics`` and ``Local\\acpmf_graphics``): a new
+    sample whenever the physics page's ``packetId`` changes; the graphics page's status (off,
+    replay, live, pause) sets the state."""
 
+    game = "Assetto Corsa"
     url = "ac-shm://"
+    mappings = {"Local\\acpmf_physics": 2048, "Local\\acpmf_graphics": 2048}
+    elsewhere = "ac-udp://HOST:9996"
 
-    @classmethod
-    def from_url(cls, url: str, **kw: Any) -> ACSharedMemorySource:
-        return cls()
-
-    def __init__(self) -> None:
-        super().__init__()
-        self._phys: Any = None
-        self._graph: Any = None
+    def __init__(self, url: str = "", views: Any = None, directory: str | None = None) -> None:
+        super().__init__(url, views, directory)
         self._last_packet: int | None = None
-        self._t0 = time.monotonic()
 
-    def open(self) -> None:
-        if sys.platform != "win32":
-            raise TelemetryError(
-                "unsupported_platform",
-                "ac-shm:// reads Windows named shared memory and works only on Windows next to the game; "
-                "elsewhere use ac-udp://HOST:9996",
-            )
-        import mmap  # pragma: no cover - Windows only
-
-        self._phys = mmap.mmap(-1, 2048, tagname="Local\\acpmf_physics")  # pragma: no cover
-        self._graph = mmap.mmap(-1, 2048, tagname="Local\\acpmf_graphics")  # pragma: no cover
-
-    def close(self) -> None:
-        for m in (self._phys, self._graph):
-            if m is not None:  # pragma: no cover
-                m.close()
-        self._phys = self._graph = None
-
-    def poll(self, now: float) -> list[TelemetrySample]:  # pragma: no cover - Windows only
-        if self._phys is None:
-            self.open()
-        page = bytes(self._phys[: AC_PHYSICS.size])
+    def read(self, now: float) -> list[TelemetrySample]:
+        page = self.view("Local\\acpmf_physics", 0, AC_PHYSICS.size)
         packet = int.from_bytes(page[:4], "little", signed=True)
         if packet == self._last_packet:
             return []
         self._last_packet = packet
-        status = int.from_bytes(bytes(self._graph[4:8]), "little", signed=True)
-        ok = self._ingest(decode_ac_physics, page, time.monotonic() - self._t0, status)
+        status = int.from_bytes(self.view("Local\\acpmf_graphics", 4, 4), "little", signed=True)
+        ok = self._ingest(decode_ac_physics, page, self.clock(), status)
         return [ok] if ok else []
+
+
+class ACCSharedMemorySource(ACSharedMemorySource):
+    """Assetto Corsa Competizione: the same two pages and names as Assetto Corsa. ACC's
+    ``SPageFilePhysics`` keeps AC's layout for every field read here (``accG`` at 44, heading /
+    pitch / roll at 208, ``localAngularVel`` at 296; Kunos' "ACC Shared Memory Documentation"
+    lists the AC fields it no longer fills as "not used" in place), and its graphics ``status``
+    (ACC_OFF, ACC_REPLAY, ACC_LIVE, ACC_PAUSE) is AC's. ACC has no UDP motion output."""
+
+    game = "Assetto Corsa Competizione"
+    url = "acc-shm://"
+    elsewhere = ""

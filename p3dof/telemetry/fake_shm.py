@@ -1,0 +1,241 @@
+"""``p3dof fake-game iracing|acc-shm|rf2-shm|r3e-shm --dir DIR``: the bundled session written into
+file-backed memory maps in each game's own shared-memory layout, at the game's rate, so the
+``*-shm://?dir=DIR`` and ``iracing://?dir=DIR`` sources can be tried (and are tested) on any OS.
+
+Each writer is the inverse of its decoder, from the same published layout; the files stand for the
+Windows mappings one to one (:func:`p3dof.telemetry.shm.mapping_file`).
+"""
+
+from __future__ import annotations
+
+import math
+import mmap
+import struct
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..exceptions import InvalidInputError, OutputError
+from .replay import SAMPLE_PATH, read_recording
+from .sample import G, GameState, TelemetrySample
+from .shm import mapping_file
+
+__all__ = ["SHM_GAMES", "FakeSharedMemoryGame"]
+
+
+def _iso_to_left_handed(s: TelemetrySample) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(accel, angular velocity) in the x left, y up, z back frame (rF2, pCARS2, R3E)."""
+    ax, ay, az = s.accel
+    wx, wy, wz = s.angular_velocity
+    return (ay, az, -ax), (-wy, -wz, wx)
+
+
+class _Writer:
+    scheme = ""
+    names: dict[str, int] = {}
+    rate = 100.0
+
+    def __init__(self, maps: dict[str, mmap.mmap]) -> None:
+        self.maps = maps
+        self.n = 0
+
+    def write(self, s: TelemetrySample) -> None:
+        raise NotImplementedError
+
+
+class _AC(_Writer):
+    scheme = "acc-shm"
+    names = {"Local\\acpmf_physics": 2048, "Local\\acpmf_graphics": 2048}
+    STATUS = {GameState.DRIVING: 2, GameState.IN_PIT: 2, GameState.PAUSED: 3, GameState.MENU: 0}
+
+    def write(self, s: TelemetrySample) -> None:
+        from .assetto_corsa import AC_PHYSICS_FIELDS as F
+
+        ax, ay, az = s.accel
+        wx, wy, wz = s.angular_velocity
+        roll, pitch, heading = s.orientation
+        phys, graph = self.maps["Local\\acpmf_physics"], self.maps["Local\\acpmf_graphics"]
+        struct.pack_into("<f", phys, F["speedKmh"], s.speed * 3.6)
+        struct.pack_into("<3f", phys, F["accG"], -ay / G, az / G, ax / G)  # AC: x right, y up, z forward
+        struct.pack_into("<3f", phys, F["localAngularVel"], -wy, wz, wx)
+        struct.pack_into("<3f", phys, F["heading"], heading, -pitch, roll)
+        struct.pack_into("<ii", graph, 0, self.n, self.STATUS[s.state])
+        struct.pack_into("<i", phys, F["packetId"], self.n + 1)  # last: a new packet is complete
+
+
+class _RF2(_Writer):
+    scheme = "rf2-shm"
+    names = {"$rFactor2SMMP_Telemetry$": 16 + 128 * 2880}
+    rate = 50.0
+
+    def __init__(self, maps: dict[str, mmap.mmap]) -> None:
+        super().__init__(maps)
+        self.et = 0.0
+
+    def write(self, s: TelemetrySample) -> None:
+        from .rfactor2 import encode_rf2_page
+
+        if s.state != GameState.DRIVING:
+            return  # rF2 stops updating while paused
+        acc, w = _iso_to_left_handed(s)
+        page = encode_rf2_page(
+            [
+                {"id": 3, "et": 0.0, "rpm": 0.0},  # a car not simulated here: skipped by the source
+                {"id": 7, "et": s.t, "accel": acc, "rot": w, "vel": (0.0, 0.0, -s.speed), "rpm": 6500.0},
+            ],
+            version=self.n + 1,
+        )
+        m = self.maps["$rFactor2SMMP_Telemetry$"]
+        m[: 16 + 2 * 2880] = page[: 16 + 2 * 2880]
+
+
+class _R3E(_Writer):
+    scheme = "r3e-shm"
+    names = {"$R3E": 4096}
+
+    def write(self, s: TelemetrySample) -> None:
+        from .raceroom import encode_r3e_page
+
+        acc, w = _iso_to_left_handed(s)
+        page = encode_r3e_page(
+            s.t,
+            acc,
+            w,
+            (0.0, 0.0, -s.speed),
+            paused=int(s.state == GameState.PAUSED),
+            menus=int(s.state == GameState.MENU),
+        )
+        self.maps["$R3E"][:512] = page[:512]
+
+
+class _IRacing(_Writer):
+    scheme = "iracing"
+    names = {"Local\\IRSDKMemMapFileName": 64 * 1024}
+    rate = 60.0
+
+    def write(self, s: TelemetrySample) -> None:
+        from .iracing import write_irsdk
+
+        ax, ay, az = s.accel
+        wx, wy, wz = s.angular_velocity
+        roll, pitch, yaw = s.orientation
+        row = {
+            "SessionTime": s.t,
+            "LongAccel": ax,
+            "LatAccel": ay,
+            "VertAccel": az + G,
+            "RollRate": wx,
+            "PitchRate": wy,
+            "YawRate": wz,
+            "Roll": roll,
+            "Pitch": pitch,
+            "Yaw": yaw,
+            "Speed": s.speed,
+            "IsOnTrack": s.state != GameState.MENU,
+            "IsReplayPlaying": s.state == GameState.PAUSED,
+            "OnPitRoad": s.state == GameState.IN_PIT,
+        }
+        page = write_irsdk([row], disk=False, tick=self.n + 10)
+        m = self.maps["Local\\IRSDKMemMapFileName"]
+        # the row first, the header (new tick counts) last, as the SDK does
+        m[112 : len(page)] = page[112:]
+        m[:112] = page[:112]
+
+
+SHM_GAMES: dict[str, type[_Writer]] = {"ac-shm": _AC, "acc-shm": _AC, "rf2-shm": _RF2, "r3e-shm": _R3E, "iracing": _IRacing}
+"""The shared-memory fakes by name (the source URL scheme they feed)."""
+
+
+class FakeSharedMemoryGame:
+    """Writes the bundled session (or ``samples``) into ``directory`` in ``game``'s layout on a
+    thread, at the game's rate, looping (time keeps increasing)."""
+
+    def __init__(
+        self, game: str, directory: str | Path, samples: list[TelemetrySample] | None = None, rate: float | None = None
+    ) -> None:
+        if game not in SHM_GAMES:
+            raise InvalidInputError("game", game, f"no shared-memory fake for it; fakes: {', '.join(SHM_GAMES)}")
+        cls = SHM_GAMES[game]
+        self.game = game
+        self.directory = Path(directory)
+        self.rate = rate or cls.rate
+        if not (math.isfinite(self.rate) and 1 <= self.rate <= 2000):
+            raise InvalidInputError("rate", self.rate, "must be in [1, 2000] Hz")
+        self.samples = samples if samples is not None else read_recording(SAMPLE_PATH)[0]
+        self._files: list[Any] = []
+        maps = {}
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            for name, size in cls.names.items():
+                f = open(mapping_file(self.directory, name), "w+b")  # noqa: SIM115 - closed in stop()
+                f.truncate(size)
+                self._files.append(f)
+                maps[name] = mmap.mmap(f.fileno(), size)
+        except OSError as e:
+            self._close(maps)
+            raise OutputError(f"cannot write the fake {game} memory in {self.directory}: {e.strerror or e}") from None
+        self._maps = maps
+        self.writer = cls(maps)
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name=f"fake-{game}", daemon=True)
+
+    @property
+    def url(self) -> str:
+        """The ``--source`` URL that reads this fake."""
+        return f"{self.game}://?dir={self.directory}"
+
+    def _work(self) -> None:
+        next_t = time.monotonic()
+        t0 = self.samples[0].t
+        span = self.samples[-1].t - t0 + 1.0 / self.rate
+        start = time.monotonic()
+        while not self._stop.is_set():
+            k = int((time.monotonic() - start) / span)  # laps done: the session time keeps rising
+            s = self._at(time.monotonic() - start - k * span + t0)
+            s = TelemetrySample(s.t + k * span, s.accel, s.angular_velocity, s.orientation, s.speed, s.state)
+            self.writer.write(s)
+            self.writer.n += 1
+            self.sent += 1
+            next_t += 1.0 / self.rate
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_t = time.monotonic()
+
+    def _at(self, t: float) -> TelemetrySample:
+        """The last sample at or before session time ``t``."""
+        lo, hi = 0, len(self.samples) - 1
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if self.samples[mid].t <= t:
+                lo = mid
+            else:
+                hi = mid - 1
+        return self.samples[lo]
+
+    def start(self) -> FakeSharedMemoryGame:
+        self._thread.start()
+        return self
+
+    def _close(self, maps: dict[str, mmap.mmap]) -> None:
+        for m in maps.values():
+            m.close()
+        for f in self._files:
+            f.close()
+        self._files = []
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)
+        self._close(self._maps)
+        self._maps = {}
+
+    def __enter__(self) -> FakeSharedMemoryGame:
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()

@@ -1,0 +1,249 @@
+"""Shared-memory games (ACC, rFactor 2 / LMU, RaceRoom, iRacing) and iRacing ``.ibt`` files.
+
+The Windows mappings are stood in for by buffers and file-backed memory maps written in the
+published layouts (the same bytes a game writes); every source reads them through its real code
+path, and the fakes (``p3dof fake-game NAME --dir DIR``) drive live runs end to end."""
+
+import math
+import struct
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import p3dof
+from p3dof.pipeline import Pipeline
+from p3dof.telemetry import GameState, TelemetrySample, open_source, validate
+from p3dof.telemetry import iracing as IR
+from p3dof.telemetry import raceroom as R3
+from p3dof.telemetry import rfactor2 as RF
+from p3dof.telemetry.assetto_corsa import AC_PHYSICS, ACCSharedMemorySource
+from p3dof.telemetry.fake_shm import SHM_GAMES, FakeSharedMemoryGame
+from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
+from p3dof.telemetry.sample import G
+
+
+# ------------------------------------------------------------------------------------ iRacing
+def test_irsdk_layout_sizes():
+    assert IR.HEADER_SIZE == 112 and IR.VAR_HEADER.size == 144 and IR.DISK_SUB.size == 32
+
+
+def _row(t, ax=0.0, ay=0.0, az=0.0, **kw):
+    r = {"SessionTime": t, "LongAccel": ax, "LatAccel": ay, "VertAccel": az + G, "Speed": 30.0, "IsOnTrack": 1}
+    r.update(kw)
+    return r
+
+
+def test_irsdk_var_headers_and_conventions():
+    page = IR.write_irsdk([_row(12.5, -6.0, 3.0, 0.5, YawRate=0.2, OnPitRoad=1)], disk=False, tick=42)
+    h = IR.parse_header(page)
+    assert h.status == 1 and h.num_buf == 3 and max(h.bufs[:3])[0] == 42
+    variables = IR.parse_var_headers(bytes(page), h)
+    assert variables["SessionTime"].type == 5 and variables["LatAccel"].unit == "m/s^2"
+    s = IR.decode_row(bytes(page[max(h.bufs[:3])[1] :]), variables)
+    assert s.t == 12.5 and s.accel == pytest.approx((-6.0, 3.0, 0.5), abs=1e-5)  # gravity off the vertical
+    assert s.angular_velocity[2] == pytest.approx(0.2) and s.state == GameState.IN_PIT
+    assert IR.decode_row(bytes(page[max(h.bufs[:3])[1] :]), {**variables}).speed == 30.0
+
+
+def test_iracing_live_map_ticks_states_and_rejections():
+    buf = bytearray(64 * 1024)
+    src = IR.IRacingSource("iracing://", views={IR.IRSDK_MAP: buf})
+    src.open()
+    assert src.poll(0.0) == []  # zeros: iRacing not running
+    page = IR.write_irsdk([_row(1.0, -5.0)], disk=False, tick=10)
+    buf[: len(page)] = page
+    got = src.poll(0.0)
+    assert len(got) == 1 and got[0].accel[0] == pytest.approx(-5.0) and got[0].state == GameState.DRIVING
+    assert src.poll(0.0) == []  # the same tick: nothing new
+    for t, kw, state in ((1.02, {"IsReplayPlaying": 1}, GameState.PAUSED), (1.04, {"IsOnTrack": 0}, GameState.MENU)):
+        page = IR.write_irsdk([_row(t, **kw)], disk=False, tick=10 + int(t * 100))
+        buf[: len(page)] = page
+        assert [s.state for s in src.poll(0.0)] == [state]
+    page = IR.write_irsdk([_row(1.06)], disk=False, tick=200, status=0)  # disconnected
+    buf[: len(page)] = page
+    assert src.poll(0.0) == []
+    page = IR.write_irsdk([_row(1.08, math.nan)], disk=False, tick=300)
+    buf[: len(page)] = page
+    assert src.poll(0.0) == [] and src.stats.rejected == {"nonfinite": 1}
+    no_speed = tuple(v for v in IR.STANDARD_VARS if v[0] != "Speed")
+    page = IR.write_irsdk([_row(1.1)], variables=no_speed, disk=False, tick=400)
+    buf[: len(page)] = page
+    assert src.poll(0.0) == [] and src.stats.rejected["missing_vars"] == 1
+
+
+def _ibt(tmp_path, samples, extra=None):
+    rows = [
+        _row(
+            s.t,
+            *s.accel,
+            RollRate=s.angular_velocity[0],
+            PitchRate=s.angular_velocity[1],
+            YawRate=s.angular_velocity[2],
+            Roll=s.orientation[0],
+            Pitch=s.orientation[1],
+            Yaw=s.orientation[2],
+            Speed=s.speed,
+        )
+        for s in samples
+    ]
+    rows += extra or []
+    path = tmp_path / "session.ibt"
+    path.write_bytes(IR.write_irsdk(rows, disk=True))
+    return path, rows
+
+
+def test_ibt_file_replays_the_session(tmp_path):
+    samples = read_recording(SAMPLE_PATH)[0][:1000]
+    path, rows = _ibt(tmp_path, samples, [_row(samples[-1].t + 0.01, math.nan)])
+    got, rejected = IR.read_ibt(path)
+    assert len(got) == len(samples) and rejected == {"nonfinite": 1}
+    a = np.array([s.accel for s in got])
+    assert np.abs(a - np.array([s.accel for s in samples])).max() < 1e-4  # float32 in the file
+    cut = tmp_path / "cut.ibt"
+    cut.write_bytes(path.read_bytes()[:-1000])
+    got2, rej2 = IR.read_ibt(cut)
+    assert rej2["truncated"] > 0 and len(got2) < len(got)
+    src = open_source(f"ibt://{path}")
+    assert src.replay and src.duration == pytest.approx(samples[-1].t - samples[0].t, abs=1e-6)
+
+
+def test_ibt_through_the_cli_and_bad_files(tmp_path):
+    path, _ = _ibt(tmp_path, read_recording(SAMPLE_PATH)[0][:300])
+    out = tmp_path / "run"
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "run", "--source", f"ibt://{path}", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "telemetry: 300 accepted" in r.stdout and (out / "motors.csv").exists()
+    (tmp_path / "junk.ibt").write_bytes(b"\x01" * 300)
+    for bad, match in ((tmp_path / "junk.ibt", "iRacing"), (tmp_path / "none.ibt", "no such")):
+        r = subprocess.run(
+            [sys.executable, "-m", "p3dof", "run", "--source", f"ibt://{bad}", "--duration", "1"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode != 0 and match in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+# ------------------------------------------------------------------------------ rFactor 2 / LMU
+def test_rf2_layout_vehicle_choice_and_axes():
+    assert RF.VEHICLE_SIZE == 2880
+    page = RF.encode_rf2_page(
+        [
+            {"id": 2, "et": 5.0, "rpm": 0.0, "accel": (9, 9, 9)},
+            {"id": 9, "et": 5.0, "rpm": 7000.0, "accel": (3.0, 0.5, 7.0), "rot": (0.1, -0.3, 0.2), "vel": (0, 0, -40)},
+        ]
+    )
+    assert struct.unpack_from("<d", page, 16 + 2880 + 200)[0] == -40.0  # mLocalVel.z of vehicle 1
+    src = RF.RF2SharedMemorySource("rf2-shm://", views={RF.RF2_TELEMETRY: page})
+    (s,) = src.poll(0.0)
+    assert s.t == 5.0 and s.accel == pytest.approx((-7.0, 3.0, 0.5)) and s.speed == pytest.approx(40.0)
+    assert s.angular_velocity == pytest.approx((0.2, -0.1, 0.3))  # + yaw to the left = -mLocalRot.y
+    assert src.poll(0.0) == []  # mElapsedTime did not move
+    other = RF.RF2SharedMemorySource.from_url("rf2-shm://?id=2", views={RF.RF2_TELEMETRY: page})
+    assert other.poll(0.0)[0].accel == pytest.approx((-9.0, 9.0, 9.0))
+    struct.pack_into("<I", page, 0, 77)  # the plugin is writing: begin != end
+    torn = RF.RF2SharedMemorySource("rf2-shm://", views={RF.RF2_TELEMETRY: page})
+    assert torn.poll(0.0) == [] and torn.torn == 3
+    with pytest.raises(p3dof.InvalidInputError, match=r"\?id="):
+        RF.RF2SharedMemorySource.from_url("rf2-shm://?vehicle=1")
+    with pytest.raises(p3dof.InvalidInputError, match="integer"):
+        RF.RF2SharedMemorySource.from_url("rf2-shm://?id=x")
+
+
+# ---------------------------------------------------------------------------------- RaceRoom
+def test_r3e_layout_version_states_and_axes():
+    page = R3.encode_r3e_page(8.0, (2.0, 0.1, 6.0), (0.05, -0.2, 0.1))
+    assert struct.unpack_from("<d", page, 40)[0] == 8.0 and struct.unpack_from("<3d", page, 144) == (2.0, 0.1, 6.0)
+    s = R3.decode_r3e(bytes(page))
+    assert s.accel == pytest.approx((-6.0, 2.0, 0.1)) and s.angular_velocity == pytest.approx((0.1, -0.05, 0.2))
+    assert s.speed == pytest.approx(30.0) and s.state == GameState.DRIVING
+    assert R3.decode_r3e(bytes(R3.encode_r3e_page(1, (0, 0, 0), paused=1))).state == GameState.PAUSED
+    assert R3.decode_r3e(bytes(R3.encode_r3e_page(1, (0, 0, 0), menus=1))).state == GameState.MENU
+    assert R3.decode_r3e(bytes(R3.encode_r3e_page(1, (0, 0, 0), replay=1))).state == GameState.PAUSED
+    src = R3.R3ESharedMemorySource("r3e-shm://", views={R3.R3E_NAME: R3.encode_r3e_page(1, (0, 0, 0), major=3)})
+    assert src.poll(0.0) == [] and src.stats.rejected == {"bad_version": 1}
+
+
+# ----------------------------------------------------------------------------------------- ACC
+def test_acc_pages_packet_ids_and_status():
+    phys, graph = bytearray(2048), bytearray(2048)
+    src = ACCSharedMemorySource("acc-shm://", views={"Local\\acpmf_physics": phys, "Local\\acpmf_graphics": graph})
+    struct.pack_into("<i", phys, 0, 5)
+    struct.pack_into("<3f", phys, 44, 0.0, 0.0, -0.5)  # accG: lateral, vertical, longitudinal [g]
+    struct.pack_into("<ii", graph, 0, 1, 2)
+    (s,) = src.poll(0.0)
+    assert s.accel[0] == pytest.approx(-0.5 * G) and s.state == GameState.DRIVING and len(phys) >= AC_PHYSICS.size
+    assert src.poll(0.0) == []
+    struct.pack_into("<i", phys, 0, 6)
+    struct.pack_into("<ii", graph, 0, 2, 3)
+    assert [x.state for x in src.poll(0.0)] == [GameState.PAUSED]
+
+
+# ------------------------------------------------------------------------------- all of them
+@pytest.mark.parametrize("scheme", ["acc-shm", "rf2-shm", "r3e-shm", "iracing"])
+def test_shared_memory_sources_say_windows_only_without_dir(scheme):
+    if sys.platform == "win32":
+        pytest.skip("on Windows the mappings may exist")
+    with pytest.raises(p3dof.TelemetryError, match="only on Windows"):
+        open_source(f"{scheme}://").open()
+    with pytest.raises(p3dof.TelemetryError, match="fake-game"):
+        open_source(f"{scheme}://?dir=/nonexistent-p3dof").open()
+    with pytest.raises(p3dof.InvalidInputError, match="unknown setting"):
+        open_source(f"{scheme}://?colour=red")
+
+
+@pytest.mark.parametrize("game", ["acc-shm", "rf2-shm", "r3e-shm", "iracing"])
+def test_braking_and_left_turn_through_each_shared_memory_fake(game, tmp_path):
+    """The fake writes the game's layout into memory-mapped files at its rate while a live run reads
+    them: braking lowers the nose, then a left turn lowers the right side."""
+    brake = [TelemetrySample(i * 0.01, (-7.0, 0, 0), speed=20.0) for i in range(250)]
+    turn = [TelemetrySample(2.5 + i * 0.01, (0, 7.0, 0), speed=20.0) for i in range(400)]
+    with FakeSharedMemoryGame(game, tmp_path, samples=brake + turn) as fake:
+        rep = Pipeline(open_source(fake.url), rate=100).run_realtime(duration=5.0)
+    braking = (rep.t > 1.9) & (rep.t < 2.4)
+    assert rep.target[braking, 2].mean() > math.radians(3), (game, rep.target[braking, 1:3].mean(0))
+    assert rep.target[-30:, 1].mean() > math.radians(3), (game, rep.target[-30:, 1:3].mean(0))
+    assert rep.summary.telemetry["rejected"] == {} and rep.summary.limit_violations == 0
+
+
+def test_fake_game_cli_for_shared_memory(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "fake-game", "rf2-shm", "--dir", str(tmp_path), "--duration", "0.5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert f"rf2-shm://?dir={tmp_path}" in r.stdout and "wrote" in r.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", "p3dof", "fake-game", "forza", "--dir", str(tmp_path), "--duration", "0.2"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode != 0 and "only for the shared-memory games" in bad.stderr and "Traceback" not in bad.stderr
+    assert set(SHM_GAMES) >= {"acc-shm", "rf2-shm", "r3e-shm", "iracing"}
+
+
+@given(st.binary(min_size=0, max_size=4096))
+@settings(max_examples=100)
+def test_shared_memory_decoders_only_reject(data):
+    decoders = [lambda b: R3.decode_r3e(b), lambda b: RF.decode_rf2_vehicle(b.ljust(RF.VEHICLE_SIZE, b"\0"))]
+    for decode in decoders:
+        try:
+            validate(decode(data))
+        except p3dof.TelemetryError as e:
+            assert e.reason
+    buf = bytearray(data.ljust(64 * 1024, b"\0"))
+    src = IR.IRacingSource("iracing://", views={IR.IRSDK_MAP: buf})
+    for s in src.poll(0.0):  # whatever the bytes, no exception: samples that are valid, or counted rejections
+        validate(s)
