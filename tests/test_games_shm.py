@@ -98,7 +98,7 @@ def _ibt(tmp_path, samples, extra=None):
 
 def test_ibt_file_replays_the_session(tmp_path):
     samples = read_recording(SAMPLE_PATH)[0][:1000]
-    path, rows = _ibt(tmp_path, samples, [_row(samples[-1].t + 0.01, math.nan)])
+    path, _ = _ibt(tmp_path, samples, [_row(samples[-1].t + 0.01, math.nan)])
     got, rejected = IR.read_ibt(path)
     assert len(got) == len(samples) and rejected == {"nonfinite": 1}
     a = np.array([s.accel for s in got])
