@@ -523,7 +523,11 @@ class Pipeline:
         interrupted = False
         try:
             while (duration is None or k * self.dt <= duration) and not self._stop_requested.is_set():
-                if self.source.replay and self.source.exhausted and k * self.dt > self.source.duration + self.replay_tail:
+                if (
+                    self.source.replay
+                    and self.source.exhausted
+                    and k * self.dt > self.source.duration + self.replay_tail
+                ):
                     break  # a recording played on the wall clock (file://, ibt://) ends after its last sample
                 due = wall0 + k * self.dt
                 now = time.monotonic()

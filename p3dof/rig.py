@@ -30,7 +30,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Link", "Rig", "RigError", "default_path", "resolve_path", "template"]
+__all__ = ["Link", "Rig", "RigError", "Smc3", "default_path", "resolve_path", "template"]
 
 
 class RigError(P3dofError, ValueError):
@@ -41,6 +41,20 @@ class RigError(P3dofError, ValueError):
         self.problems = list(problems)
         lines = "\n  ".join(self.problems)
         super().__init__(f"{path}: {len(self.problems)} problem(s):\n  {lines}")
+
+
+@dataclass(frozen=True)
+class Smc3:
+    """An SMC3 board (DC motors with pot feedback; the ``smc3://`` sink).
+
+    Attributes:
+        baud: The firmware's serial speed [baud] (SMC3: 500000).
+        pots: Per motor, the pot value (0..1023) at the crank's -limit and at +limit; the crank
+            angle maps linearly between them (a larger first value reverses the motor).
+    """
+
+    baud: int = 500000
+    pots: tuple[tuple[int, int], tuple[int, int], tuple[int, int]] = ((100, 923), (100, 923), (100, 923))
 
 
 @dataclass(frozen=True)
@@ -71,6 +85,7 @@ class Rig:
         geometry: Platform geometry (incl. the motor limit).
         actuators: The three motors' drive trains.
         link: The controller's connection.
+        smc3: The SMC3 board's settings (only for ``--device smc3://``).
         park: Pose the platform parks at (home: heave, roll, pitch 0).
         cueing: The cueing profile: ``None`` (the bundled default), a path, or an inline table.
         cueing_by_source: Per source URL scheme (``"forza"``), a profile path or table.
@@ -82,6 +97,7 @@ class Rig:
     geometry: PlatformGeometry = field(default_factory=PlatformGeometry)
     actuators: Actuators = field(default_factory=Actuators)
     link: Link = field(default_factory=Link)
+    smc3: Smc3 = field(default_factory=Smc3)
     park: Target = field(default_factory=Target)
     cueing: str | dict[str, Any] | None = None
     cueing_by_source: dict[str, str | dict[str, Any]] = field(default_factory=dict)
@@ -126,7 +142,7 @@ class Rig:
         """Build from the parsed TOML (see :func:`template`); :class:`RigError` lists every problem."""
         probs: list[str] = []
         r = _Reader(data, probs)
-        r.sections({"rig", "geometry", "actuators", "link", "park", "cueing", "solver"})
+        r.sections({"rig", "geometry", "actuators", "link", "smc3", "park", "cueing", "solver"})
         # what a physical rig must state (the defaults are the paper's seat, not yours)
         r.required("geometry", ("R_mm", "r_mm", "l1_mm", "l2_mm", "motor_limit_deg"))
         r.required("actuators", ("full_steps_per_rev", "microsteps"))
@@ -155,6 +171,7 @@ class Rig:
             grace=r.number("link", "grace_s", 2.0, 0.1, 3600.0),
         )
         r.known("link", {"port", "baud", "status_interval_s", "watchdog_ms", "grace_s"})
+        smc3 = _smc3(r)
         lim_deg = math.degrees(g["motor_limit"])
         park = Target(
             _m(r.number("park", "heave_mm", 0.0, -500.0, 500.0)),
@@ -206,6 +223,7 @@ class Rig:
             geometry=geometry,
             actuators=actuators,
             link=link,
+            smc3=smc3,
             park=park,
             cueing=profile,
             cueing_by_source=by_source,
@@ -234,6 +252,9 @@ class Rig:
             f"link: {lk.port or '(no port set)'} at {lk.baud} baud, status every {lk.status_interval * 1e3:.0f} ms, "
             f"device watchdog {lk.watchdog * 1e3:.0f} ms, grace {lk.grace:g} s"
         )
+        if any(pt != (100, 923) for pt in self.smc3.pots) or self.smc3.baud != 500000:
+            pots = ", ".join(f"motor {n}: {a}..{b}" for n, (a, b) in enumerate(self.smc3.pots, start=1))
+            out.append(f"smc3: {self.smc3.baud} baud; pot at -limit..+limit {pots}")
         p = self.park
         out.append(
             f"park: heave {p.heave * 1e3:+.1f} mm, roll {math.degrees(p.roll):+.2f} deg, pitch {math.degrees(p.pitch):+.2f} deg"
@@ -337,6 +358,27 @@ _ACTUATOR_KEYS = {
     "max_speed_deg_s",
     "max_accel_deg_s2",
 }
+
+
+def _smc3(r: _Reader) -> Smc3:
+    """The [smc3] table: baud and [smc3.motorN] pot_at_min / pot_at_max."""
+    base = r.table("smc3")
+    baud = int(r.number("smc3", "baud", 500000, 300, 4_000_000, integer=True))
+    pots = []
+    for n in (1, 2, 3):
+        t = base.get(f"motor{n}", {})
+        if not isinstance(t, dict):
+            r.probs.append(f"smc3.motor{n}: must be a [smc3.motor{n}] table")
+            t = {}
+        where = f"smc3.motor{n}"
+        lo = int(r.number("smc3", "pot_at_min", 100, 0, 1023, integer=True, table=t, where=where))
+        hi = int(r.number("smc3", "pot_at_max", 923, 0, 1023, integer=True, table=t, where=where))
+        if lo == hi:
+            r.probs.append(f"{where}: pot_at_min and pot_at_max must differ (both {lo})")
+        r.known("smc3", {"pot_at_min", "pot_at_max"}, where=where, table=t)
+        pots.append((lo, hi))
+    r.known("smc3", {"baud", "motor1", "motor2", "motor3"})
+    return Smc3(baud, (pots[0], pots[1], pots[2]))
 
 
 def _actuators(r: _Reader, probs: list[str]) -> Actuators:
@@ -456,6 +498,14 @@ baud = 115200
 status_interval_s = 0.05 # STATUS request period
 watchdog_ms = 500        # device watchdog: no setpoint for this long -> ease home
 grace_s = 2.0            # a link down for longer than this ends a run (exit 4)
+
+[smc3]
+# Only for --device smc3://PORT (an SMC3 board driving DC motors with pot feedback).
+baud = 500000            # the SMC3 firmware's serial speed
+# Per motor: the pot value (0..1023) at the crank's -limit and at +limit (swap them to reverse).
+# [smc3.motor1]
+# pot_at_min = 100
+# pot_at_max = 923
 
 [park]
 heave_mm = 0.0           # the pose the platform parks at

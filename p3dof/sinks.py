@@ -121,6 +121,7 @@ SINKS.add(
     ("serial",),
     "serial-string:///dev/ttyUSB0?format=<A{m1:0-1023}>...: FlyPT/SimTools-style strings over serial",
 )
+SINKS.add("smc3", "p3dof.controllers.smc3:Smc3Sink", ("serial",), "smc3://PORT: SMC3 boards ([A..][B..][C..] frames)")
 SINKS.add(
     "udp-string",
     "p3dof.controllers.strings:UdpStringSink",

@@ -318,3 +318,114 @@ def test_dcs_exporter_runs_in_lua_and_feeds_the_source(tmp_path):
     assert np.median([s.accel[0] for s in tail]) == pytest.approx(2.0, abs=0.3)
     assert np.median([s.orientation[0] for s in tail]) == pytest.approx(math.radians(10), abs=1e-4)  # right side down
     assert src.stats.rejected_total == 0
+
+
+# ------------------------------------------------------------------------------------- SMC3
+def test_smc3_frames_exact_bytes_and_bad_urls():
+    import math as m
+
+    from p3dof.controllers.smc3 import ENABLE, Smc3Sink, smc3_format
+    from p3dof.limits import MotorLimits
+    from p3dof.rig import Rig, Smc3
+
+    assert smc3_format(((100, 923), (900, 120), (0, 1023))) == (
+        "[A{m1:100-923:u16be}][B{m2:900-120:u16be}][C{m3:0-1023:u16be}]"
+    )
+    rig = Rig(smc3=Smc3(pots=((100, 923), (900, 120), (0, 1023))))
+    sink = Smc3Sink("smc3://?port=loop://", rig=rig)
+    sink.open(MotorLimits())
+    assert sink._ser.read(5) == ENABLE
+    f = sink.frame(np.array([0.0, m.pi / 4, -m.pi / 2]))  # the last is clamped to -45 deg
+    assert f == b"[A\x02\x00][B\x00\x78][C\x00\x00]"  # 512; motor 2 reversed: +limit -> 120; 0
+    sink.close()
+    for bad, match in (("smc3://", "serial port"), ("smc3://?port=loop://&speed=3", "unknown setting")):
+        with pytest.raises(p3dof.InvalidInputError, match=match):
+            Smc3Sink(bad)
+
+
+def test_smc3_run_through_the_cli_into_a_pty(tmp_path):
+    """`p3dof run --device smc3://PTY` with a rig file's pot ranges: a reader parsing the frames as
+    the SMC3 firmware does (start byte, command, two data bytes, end byte) gets [ena], then targets
+    that map back onto the run's commanded angles, the park frame last."""
+    import os
+    import threading
+
+    from p3dof.rig import template
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text(
+        template().replace(
+            "# [smc3.motor1]\n# pot_at_min = 100\n# pot_at_max = 923",
+            "[smc3.motor1]\npot_at_min = 200\npot_at_max = 800\n[smc3.motor2]\npot_at_min = 900\npot_at_max = 120",
+        )
+    )
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    os.set_blocking(master, False)
+    chunks, stop = [], threading.Event()
+
+    def reader():
+        while not stop.is_set():
+            try:
+                chunks.append(os.read(master, 65536))
+            except BlockingIOError:
+                time.sleep(0.005)
+
+    th = threading.Thread(target=reader)
+    th.start()
+    try:
+        r = subprocess.run(
+            [
+                *(sys.executable, "-m", "p3dof", "run", "--source", "sample", "--duration", "2", "--rig", str(rig)),
+                *("--device", f"smc3://{path}", "--out", str(tmp_path / "run")),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        time.sleep(0.1)
+        stop.set()
+        th.join()
+        os.close(master)
+        os.close(slave)
+    assert r.returncode == 0, r.stderr
+    data = b"".join(chunks)
+    assert data.startswith(b"[ena]")
+    frames, i = [], 5
+    while i + 5 <= len(data):  # the firmware's parser: '[' cmd hi lo ']'
+        if data[i] == 0x5B and data[i + 4] == 0x5D:
+            frames.append((chr(data[i + 1]), data[i + 2] * 256 + data[i + 3]))
+            i += 5
+        else:
+            i += 1
+    a = [v for c, v in frames if c == "A"]
+    b = [v for c, v in frames if c == "B"]
+    assert len(a) >= 150 and len(a) == len(b) and all(200 <= v <= 800 for v in a) and all(120 <= v <= 900 for v in b)
+    cols = np.genfromtxt(tmp_path / "run" / "motors.csv", delimiter=",", names=True, comments="#")
+    lim = math.pi / 4
+    want_a = 200 + (cols["commanded1_rad"] + lim) / (2 * lim) * 600
+    want_b = 900 + (cols["commanded2_rad"] + lim) / (2 * lim) * (120 - 900)
+    n = min(len(want_a), len(a))
+    assert np.abs(np.array(a[:n]) - want_a[:n]).max() <= 1.01 and np.abs(np.array(b[:n]) - want_b[:n]).max() <= 1.01
+    assert max(a) - min(a) > 20  # it moved
+    assert a[-1] == 500 and b[-1] == 510  # parked at home, the park frame last
+
+
+def test_smc3_rig_settings_are_checked():
+    import tomllib
+
+    from p3dof.rig import Rig, RigError, template
+
+    base = tomllib.loads(template())
+    base["smc3"] = {"baud": 250000, "motor1": {"pot_at_min": 10, "pot_at_max": 1000}, "motor3": {"pot_at_max": 2000}}
+    base["smc3"]["motor2"] = {"pot_at_min": 5, "pot_at_max": 5, "gain": 2}
+    with pytest.raises(RigError) as e:
+        Rig.from_dict(base)
+    text = str(e.value)
+    assert "smc3.motor3.pot_at_max: 2000 is outside [0, 1023]" in text and "must differ" in text
+    assert "smc3.motor2.gain: unknown key" in text
+    del base["smc3"]["motor2"], base["smc3"]["motor3"]
+    rig = Rig.from_dict(base)
+    assert rig.smc3.baud == 250000 and rig.smc3.pots == ((10, 1000), (100, 923), (100, 923))
+    assert any(line.startswith("smc3: 250000 baud") for line in rig.describe())

@@ -98,7 +98,7 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
         raise InvalidInputError("--device", "rig", "the rig file has no [link] port; give --device URL")
     sink: Sink
     scheme = device.split("://", 1)[0] if device and "://" in device else ""
-    if scheme in ("serial-string", "udp-string"):  # controllers that read output strings
+    if scheme in ("serial-string", "udp-string", "smc3"):  # controllers that read output strings
         sink = create_sink(scheme, device, rig=rig)
     elif device:
         grace = args.device_grace if args.device_grace is not None else rig.link.grace
@@ -361,7 +361,9 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
 
         directory = args.dir or os.path.join(tempfile.gettempdir(), f"p3dof-fake-{args.game}")
         fake = FakeSharedMemoryGame(args.game, directory, rate=args.rate_given)
-        print(f"fake {args.game} shared memory: the bundled session at {fake.rate:g} Hz into {directory}; read it with:")
+        print(
+            f"fake {args.game} shared memory: the bundled session at {fake.rate:g} Hz into {directory}; read it with:"
+        )
         print(f"  p3dof run --source '{fake.url}'", flush=True)
         return _serve(fake, args.duration, lambda: say(f"wrote {fake.sent} updates"))
     if args.dir is not None:
@@ -413,7 +415,8 @@ def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
         nargs="?",
         const="rig",
         help="send to a device (serial path, socket://HOST:PORT, loop://), or to a controller that reads output "
-        "strings (serial-string://PORT?format=..., udp-string://HOST:PORT?format=...); --device alone: the rig's [link] port",
+        "strings (serial-string://PORT?format=..., udp-string://HOST:PORT?format=...), an SMC3 board (smc3://PORT); "
+        "--device alone: the rig's [link] port",
     )
     p.add_argument(
         "--device-grace",

@@ -143,7 +143,13 @@ class _IRacing(_Writer):
         m[:112] = page[:112]
 
 
-SHM_GAMES: dict[str, type[_Writer]] = {"ac-shm": _AC, "acc-shm": _AC, "rf2-shm": _RF2, "r3e-shm": _R3E, "iracing": _IRacing}
+SHM_GAMES: dict[str, type[_Writer]] = {
+    "ac-shm": _AC,
+    "acc-shm": _AC,
+    "rf2-shm": _RF2,
+    "r3e-shm": _R3E,
+    "iracing": _IRacing,
+}
 """The shared-memory fakes by name (the source URL scheme they feed)."""
 
 
