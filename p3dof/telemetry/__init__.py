@@ -1,25 +1,25 @@
 """Game telemetry: one sample type in SI / ISO 8855 car axes, one module per game family, and one
 registry of URL schemes (:data:`SOURCES`) that :func:`open_source` uses.
 
-=========================  =====================================================================
-``sample``                 the bundled 50 s synthetic driving session (replay)
-``file://PATH``            replay of a recording (CSV, optionally .gz; see ``docs/telemetry.md``)
-``ac-udp://HOST:9996``     Assetto Corsa remote telemetry (UDP client: handshake, subscribe, dismiss)
-``ac-shm://``              Assetto Corsa shared memory (Windows only)
-``acc-shm://``             Assetto Corsa Competizione shared memory (Windows only)
-``rf2-shm://[?id=N]``      rFactor 2 / Le Mans Ultimate, rF2 shared memory plugin (Windows only)
-``r3e-shm://``             RaceRoom shared memory (Windows only)
-``iracing://``             iRacing SDK memory map (Windows only)
-``ibt://PATH``             replay of an iRacing ``.ibt`` telemetry file (any OS)
-``forza://[HOST]:PORT``    Forza Data Out listener (Sled / Dash / FH4-5), default port 5300
-``outsim://[HOST]:PORT``   LFS / BeamNG OutSim listener, default port 4123
-``f1://[HOST]:PORT``       EA Sports F1 23 / 24 / 25 UDP telemetry, default port 20777
-``pcars2://[HOST]:PORT``   Project CARS 2 / Automobilista 2 UDP (patch 5), default port 5606
-``codemasters://[HOST]:P`` DiRT Rally 2.0 / DiRT 4 / GRID ``extradata=3`` UDP, default port 20777
-``xplane://[HOST]:PORT``   X-Plane 11 / 12 Data Output (rows 1, 3, 16, 17, 21), default port 49000
-``dcs://[HOST]:PORT``      DCS World through the bundled ``p3dof_export.lua``, default port 7788
-``generic-udp://...``      a datagram layout given in the URL (``?fields=t,ax,ay,az&scale=...``)
-=========================  =====================================================================
+==============================  =====================================================================
+``sample``                      the bundled 50 s synthetic driving session (replay)
+``file://PATH``                 replay of a recording (CSV, optionally .gz; see ``docs/telemetry.md``)
+``ac-udp://HOST:9996``          Assetto Corsa remote telemetry (UDP client: handshake, subscribe, dismiss)
+``ac-shm://``                   Assetto Corsa shared memory (Windows only)
+``acc-shm://``                  Assetto Corsa Competizione shared memory (Windows only)
+``rf2-shm://[?id=N]``           rFactor 2 / Le Mans Ultimate, rF2 shared memory plugin (Windows only)
+``r3e-shm://``                  RaceRoom shared memory (Windows only)
+``iracing://``                  iRacing SDK memory map (Windows only)
+``ibt://PATH``                  replay of an iRacing ``.ibt`` telemetry file (any OS)
+``forza://[HOST]:PORT``         Forza Data Out listener (Sled / Dash / FH4-5), default port 5300
+``outsim://[HOST]:PORT``        LFS / BeamNG OutSim listener, default port 4123
+``f1://[HOST]:PORT``            EA Sports F1 23 / 24 / 25 UDP telemetry, default port 20777
+``pcars2://[HOST]:PORT``        Project CARS 2 / Automobilista 2 UDP (patch 5), default port 5606
+``codemasters://[HOST]:PORT``   DiRT Rally 2.0 / DiRT 4 / GRID ``extradata=3`` UDP, default port 20777
+``xplane://[HOST]:PORT``        X-Plane 11 / 12 Data Output (rows 1, 3, 16, 17, 21), default port 49000
+``dcs://[HOST]:PORT``           DCS World through the bundled ``p3dof_export.lua``, default port 7788
+``generic-udp://...``           a datagram layout given in the URL (``?fields=t,ax,ay,az&scale=...``)
+==============================  =====================================================================
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ list with its comments is transcribed in several public dashboards, e.g. ``UDPPa
 "MFC CM Dirt Rally client"; also in ``docs/telemetry.md``):
 
 ==========  =====================================================================
-float index field
+floats      field
 ==========  =====================================================================
 0           ``m_time`` [s] (session clock)
 1-3         lap time [s], lap distance, total distance [m]
