@@ -93,34 +93,26 @@ def _free_udp_port():
         return s.getsockname()[1]
 
 
-@pytest.mark.parametrize("game", sorted(FAKE_GAMES))
-def test_each_fake_game_drives_a_live_run_and_garbage_is_counted(game):
-    port = _free_udp_port()
-    sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, garbage_every=25)
-    rep = _udp_run(sender.url, sender)
-    s = rep.summary
-    assert s.telemetry["accepted"] > 150, s.telemetry
-    assert sum(s.telemetry["rejected"].values()) >= 5  # the garbage, counted; the run went on
-    assert s.limit_violations == s.rate_violations == 0
-    assert np.abs(rep.desired).max() > math.radians(5)  # the session moved the platform
-
-
 def _constant(accel, state=GameState.DRIVING, T=6.0, dt=0.01):
     return [TelemetrySample(i * dt, accel, (0, 0, 0), (0, 0, 0), 20.0, state) for i in range(int(T / dt))]
 
 
 @pytest.mark.parametrize("game", sorted(FAKE_GAMES))
-def test_braking_lowers_the_nose_and_a_left_turn_the_right_side(game):
-    """End to end through each game's own format: ISO conventions survive the encoding. One run:
-    2.5 s of braking, then a left turn."""
-    brake = _constant((-7.0, 0.0, 0.0), T=2.5)
+def test_each_fake_game_brakes_turns_and_survives_garbage(game):
+    """End to end through each game's own format, in one live UDP run: 2 s of braking lowers the
+    nose, then a left turn lowers the right side (ISO conventions survive the encoding), while a
+    malformed datagram every 25 packets is counted and the run goes on."""
+    brake = _constant((-7.0, 0.0, 0.0), T=2.0)
     turn = [
-        TelemetrySample(2.5 + s.t, (0.0, 7.0, 0.0), (0, 0, 0), (0, 0, 0), 20.0) for s in _constant((0, 0, 0), T=3.0)
+        TelemetrySample(2.0 + s.t, (0.0, 7.0, 0.0), (0, 0, 0), (0, 0, 0), 20.0) for s in _constant((0, 0, 0), T=2.5)
     ]
-    port = _free_udp_port()
-    sender = FakeUdpSender(game, "127.0.0.1", port, rate=100, samples=brake + turn)
-    rep = _udp_run(sender.url, sender, duration=5.0)
-    braking = (rep.t > 1.9) & (rep.t < 2.4)
+    sender = FakeUdpSender(game, "127.0.0.1", _free_udp_port(), rate=100, samples=brake + turn, garbage_every=25)
+    rep = _udp_run(sender.url, sender, duration=4.0)
+    s = rep.summary
+    assert s.telemetry["accepted"] > 250, s.telemetry
+    assert sum(s.telemetry["rejected"].values()) >= 8  # the garbage, counted; the run went on
+    assert s.limit_violations == s.rate_violations == 0
+    braking = (rep.t > 1.4) & (rep.t < 1.9)
     roll_b, pitch_b = rep.target[braking, 1].mean(), rep.target[braking, 2].mean()
     roll, pitch = rep.target[-30:, 1].mean(), rep.target[-30:, 2].mean()
     assert pitch_b > math.radians(3) and abs(roll_b) < math.radians(1), (game, "braking", roll_b, pitch_b)  # + pitch

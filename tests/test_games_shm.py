@@ -205,11 +205,11 @@ def test_shared_memory_sources_say_windows_only_without_dir(scheme):
 def test_braking_and_left_turn_through_each_shared_memory_fake(game, tmp_path):
     """The fake writes the game's layout into memory-mapped files at its rate while a live run reads
     them: braking lowers the nose, then a left turn lowers the right side."""
-    brake = [TelemetrySample(i * 0.01, (-7.0, 0, 0), speed=20.0) for i in range(250)]
-    turn = [TelemetrySample(2.5 + i * 0.01, (0, 7.0, 0), speed=20.0) for i in range(400)]
+    brake = [TelemetrySample(i * 0.01, (-7.0, 0, 0), speed=20.0) for i in range(200)]
+    turn = [TelemetrySample(2.0 + i * 0.01, (0, 7.0, 0), speed=20.0) for i in range(300)]
     with FakeSharedMemoryGame(game, tmp_path, samples=brake + turn) as fake:
-        rep = Pipeline(open_source(fake.url), rate=100).run_realtime(duration=5.0)
-    braking = (rep.t > 1.9) & (rep.t < 2.4)
+        rep = Pipeline(open_source(fake.url), rate=100).run_realtime(duration=4.0)
+    braking = (rep.t > 1.4) & (rep.t < 1.9)
     assert rep.target[braking, 2].mean() > math.radians(3), (game, rep.target[braking, 1:3].mean(0))
     assert rep.target[-30:, 1].mean() > math.radians(3), (game, rep.target[-30:, 1:3].mean(0))
     assert rep.summary.telemetry["rejected"] == {} and rep.summary.limit_violations == 0
