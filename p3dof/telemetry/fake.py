@@ -312,9 +312,4 @@ class FakeUdpSender(FakeUdpGame):
                 pass  # nobody listening yet (ICMP port unreachable): keep sending, like a game
             i += 1
             self.sent += 1
-            next_t += 1.0 / self.rate
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_t = time.monotonic()
+            next_t = self._pace(next_t, self.rate)

@@ -45,8 +45,23 @@ class FakeUdpGame:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)
+        self._release()
+
+    def _release(self) -> None:
+        """Free what the fake holds once its thread ended (the socket; a subclass: its files)."""
         self.sock.close()
+
+    def _pace(self, next_t: float, rate: float) -> float:
+        """Wait until the next packet is due at ``rate`` [Hz] after ``next_t`` (monotonic), or no
+        longer than to now when late; returns the new due time."""
+        next_t += 1.0 / rate
+        delay = next_t - time.monotonic()
+        if delay > 0:
+            self._stop.wait(delay)
+            return next_t
+        return time.monotonic()
 
 
 _F = TypeVar("_F", bound=FakeUdpGame)

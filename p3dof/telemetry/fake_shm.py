@@ -11,12 +11,12 @@ from __future__ import annotations
 import math
 import mmap
 import struct
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
 from ..exceptions import InvalidInputError, OutputError
+from .fake_ac import FakeUdpGame
 from .replay import SAMPLE_PATH, read_recording
 from .sample import G, GameState, TelemetrySample
 from .shm import mapping_file
@@ -153,7 +153,7 @@ SHM_GAMES: dict[str, type[_Writer]] = {
 """The shared-memory fakes by name (the source URL scheme they feed)."""
 
 
-class FakeSharedMemoryGame:
+class FakeSharedMemoryGame(FakeUdpGame):
     """Writes the bundled session (or ``samples``) into ``directory`` in ``game``'s layout on a
     thread, at the game's rate, looping (time keeps increasing)."""
 
@@ -184,8 +184,7 @@ class FakeSharedMemoryGame:
         self._maps = maps
         self.writer = cls(maps)
         self.sent = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._work, name=f"fake-{game}", daemon=True)
+        super().__init__(f"fake-{game}")
 
     @property
     def url(self) -> str:
@@ -204,12 +203,7 @@ class FakeSharedMemoryGame:
             self.writer.write(s)
             self.writer.n += 1
             self.sent += 1
-            next_t += 1.0 / self.rate
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_t = time.monotonic()
+            next_t = self._pace(next_t, self.rate)
 
     def _at(self, t: float) -> TelemetrySample:
         """The last sample at or before session time ``t``."""
@@ -222,10 +216,6 @@ class FakeSharedMemoryGame:
                 hi = mid - 1
         return self.samples[lo]
 
-    def start(self) -> FakeSharedMemoryGame:
-        self._thread.start()
-        return self
-
     def _close(self, maps: dict[str, mmap.mmap]) -> None:
         for m in maps.values():
             m.close()
@@ -233,15 +223,6 @@ class FakeSharedMemoryGame:
             f.close()
         self._files = []
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2)
+    def _release(self) -> None:
         self._close(self._maps)
         self._maps = {}
-
-    def __enter__(self) -> FakeSharedMemoryGame:
-        return self.start()
-
-    def __exit__(self, *exc: Any) -> None:
-        self.stop()

@@ -102,9 +102,12 @@ class SharedMemorySource(Source):
             )
         import mmap  # pragma: no cover - Windows only
 
-        self._views = {  # pragma: no cover - Windows only
-            name: mmap.mmap(-1, size, tagname=name, access=mmap.ACCESS_READ) for name, size in self.mappings.items()
-        }
+        try:  # pragma: no cover - Windows only
+            self._views = {
+                name: mmap.mmap(-1, size, tagname=name, access=mmap.ACCESS_READ) for name, size in self.mappings.items()
+            }
+        except OSError as e:  # pragma: no cover - Windows only
+            raise TelemetryError("unavailable", f"{self.url}: cannot map the game's shared memory: {e}") from None
 
     def _map_file(self, name: str, size: int) -> mmap.mmap:
         path = mapping_file(self.directory or ".", name)
