@@ -215,6 +215,22 @@ def test_braking_and_left_turn_through_each_shared_memory_fake(game, tmp_path):
     assert rep.summary.telemetry["rejected"] == {} and rep.summary.limit_violations == 0
 
 
+def test_fake_game_ibt_writes_a_file_the_source_replays(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "fake-game", "ibt", "--dir", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    path = tmp_path / "p3dof-session.ibt"
+    assert f"ibt://{path}" in r.stdout
+    got, rejected = IR.read_ibt(path)
+    want = read_recording(SAMPLE_PATH)[0]
+    assert len(got) == len(want) and not rejected
+    assert np.abs(np.array([s.accel for s in got]) - np.array([s.accel for s in want])).max() < 1e-4
+
+
 def test_fake_game_cli_for_shared_memory(tmp_path):
     r = subprocess.run(
         [sys.executable, "-m", "p3dof", "fake-game", "rf2-shm", "--dir", str(tmp_path), "--duration", "0.5"],

@@ -356,6 +356,20 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         raise InvalidInputError("--layout", args.layout, "only for generic-udp")
     from ..telemetry.fake_shm import SHM_GAMES, FakeSharedMemoryGame
 
+    if args.game == "ibt":  # a file, not a stream: the bundled session as an iRacing .ibt file
+        import tempfile
+
+        from ..telemetry.iracing import write_ibt
+        from ..telemetry.replay import SAMPLE_PATH, read_recording
+
+        directory = args.dir or tempfile.gettempdir()
+        if not os.path.isdir(directory):
+            raise OutputError(f"{directory}: not a directory")
+        path = write_ibt(os.path.join(directory, "p3dof-session.ibt"), read_recording(SAMPLE_PATH)[0])
+        print(
+            f"wrote the bundled session as an iRacing telemetry file; replay it with:\n  p3dof run --source 'ibt://{path}'"
+        )
+        return EXIT_OK
     if args.game in SHM_GAMES:
         import tempfile
 
@@ -367,7 +381,7 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         print(f"  p3dof run --source '{fake.url}'", flush=True)
         return _serve(fake, args.duration, lambda: say(f"wrote {fake.sent} updates"))
     if args.dir is not None:
-        raise InvalidInputError("--dir", args.dir, f"only for the shared-memory games ({', '.join(SHM_GAMES)})")
+        raise InvalidInputError("--dir", args.dir, f"only for the shared-memory games ({', '.join(SHM_GAMES)}) and ibt")
     sender = FakeUdpSender(args.game, args.host, args.port, rate=args.rate, layout=args.layout)
     print(
         f"fake {FAKE_GAMES[args.game].what}: the bundled session at {args.rate:g} Hz to UDP "
@@ -516,7 +530,7 @@ def add_parsers(sub: Any) -> None:
     )
     from ..telemetry.fake_shm import SHM_GAMES
 
-    p.add_argument("game", choices=["ac", *FAKE_GAMES, *SHM_GAMES], help="which game's format")
+    p.add_argument("game", choices=["ac", *FAKE_GAMES, *SHM_GAMES, "ibt"], help="which game's format")
     p.add_argument("--host", default="127.0.0.1", help="where to send (ac: where to listen); default 127.0.0.1")
     p.add_argument("--port", type=port, metavar="PORT", help="UDP port (default: the game's own)")
     p.add_argument(
@@ -526,7 +540,7 @@ def add_parsers(sub: Any) -> None:
         help="packet / update rate [Hz] (default 100; shared memory: the game's own, e.g. iRacing 60)",
     )
     p.add_argument(
-        "--dir", metavar="DIR", help="shared-memory games: where to write the memory files (default: a temp folder)"
+        "--dir", metavar="DIR", help="shared-memory games and ibt: where to write the files (default: a temp folder)"
     )
     p.add_argument(
         "--layout", metavar="QUERY", help="generic-udp only: the layout, e.g. 'fields=t,ax,ay&scale=1,0.102,0.102'"

@@ -115,27 +115,9 @@ class _IRacing(_Writer):
     rate = 60.0
 
     def write(self, s: TelemetrySample) -> None:
-        from .iracing import write_irsdk
+        from .iracing import row_of, write_irsdk
 
-        ax, ay, az = s.accel
-        wx, wy, wz = s.angular_velocity
-        roll, pitch, yaw = s.orientation
-        row = {
-            "SessionTime": s.t,
-            "LongAccel": ax,
-            "LatAccel": ay,
-            "VertAccel": az + G,
-            "RollRate": wx,
-            "PitchRate": wy,
-            "YawRate": wz,
-            "Roll": roll,
-            "Pitch": pitch,
-            "Yaw": yaw,
-            "Speed": s.speed,
-            "IsOnTrack": s.state != GameState.MENU,
-            "IsReplayPlaying": s.state == GameState.PAUSED,
-            "OnPitRoad": s.state == GameState.IN_PIT,
-        }
+        row = row_of(s)
         page = write_irsdk([row], disk=False, tick=self.n + 10)
         m = self.maps["Local\\IRSDKMemMapFileName"]
         # the row first, the header (new tick counts) last, as the SDK does

@@ -49,6 +49,8 @@ __all__ = [
     "parse_header",
     "parse_var_headers",
     "read_ibt",
+    "row_of",
+    "write_ibt",
     "write_irsdk",
 ]
 
@@ -274,6 +276,45 @@ class IbtSource(ReplaySource):
 
 
 # ------------------------------------------------------------------------- writer (tests, fakes)
+def row_of(s: TelemetrySample) -> dict[str, float]:
+    """The iRacing variables of an ISO sample (the decoder's inverse; gravity back on ``VertAccel``)."""
+    ax, ay, az = s.accel
+    wx, wy, wz = s.angular_velocity
+    roll, pitch, yaw = s.orientation
+    return {
+        "SessionTime": s.t,
+        "LongAccel": ax,
+        "LatAccel": ay,
+        "VertAccel": az + G,
+        "RollRate": wx,
+        "PitchRate": wy,
+        "YawRate": wz,
+        "Roll": roll,
+        "Pitch": pitch,
+        "Yaw": yaw,
+        "Speed": s.speed,
+        "IsOnTrack": float(s.state != GameState.MENU),
+        "IsReplayPlaying": float(s.state == GameState.PAUSED),
+        "OnPitRoad": float(s.state == GameState.IN_PIT),
+    }
+
+
+def write_ibt(path: str | os.PathLike, samples: list[TelemetrySample]) -> Path:
+    """Write ``samples`` as an ``.ibt`` file (``p3dof fake-game ibt``, tests).
+
+    Raises:
+        OutputError: The file cannot be written.
+    """
+    from ..exceptions import OutputError
+
+    p = Path(path)
+    try:
+        p.write_bytes(write_irsdk([row_of(s) for s in samples], disk=True))
+    except OSError as e:
+        raise OutputError(f"cannot write {p}: {e.strerror or e}") from None
+    return p
+
+
 STANDARD_VARS: tuple[tuple[str, int, str], ...] = (
     ("SessionTime", 5, "s"),
     ("LongAccel", 4, "m/s^2"),
