@@ -150,7 +150,10 @@ class RunSummary:
         samples: Control ticks; active_samples: of which driven by telemetry.
         telemetry: Source counters (received, accepted, rejected by reason, restarts).
         samples_rejected: Telemetry samples rejected.
-        samples_saturated: Ticks whose target the soft limit compressed (inside the soft-limit zone).
+        soft_limit_ticks: Ticks whose target was in the soft-limit zone (beyond the knee of the way to
+            the workspace edge: compressed, never outside).
+        beyond_edge_ticks: Ticks whose cueing target was beyond the workspace edge itself (the soft
+            limit brought it inside): the cueing asked for more than the rig has.
         limit_violations, rate_violations: Commands beyond a limit (must be 0).
         solver_failures: Solver steps that failed (the previous angles were held).
         device_lost_at_s: Session time the device was lost for good (the run ended there), or None.
@@ -164,6 +167,8 @@ class RunSummary:
         device: Device counters (device runs).
         files: Files written.
         interrupted: The run was stopped by Ctrl-C / a signal.
+        perception: The cueing-quality report (:meth:`p3dof.perception.CueingQuality.as_dict`),
+            when one was made (``demo``, ``run --out``, ``assess``).
     """
 
     solver: str
@@ -174,7 +179,8 @@ class RunSummary:
     active_samples: int
     telemetry: dict[str, Any]
     samples_rejected: int
-    samples_saturated: int
+    soft_limit_ticks: int
+    beyond_edge_ticks: int
     limit_violations: int
     rate_violations: int
     watchdog_trips: int
@@ -194,6 +200,7 @@ class RunSummary:
     interrupted: bool = False
     solver_failures: int = 0
     device_lost_at_s: float | None = None
+    perception: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
@@ -360,7 +367,8 @@ class Pipeline:
         self.counters = {
             "ticks": 0,
             "active_ticks": 0,
-            "saturated": 0,
+            "soft_limited": 0,
+            "beyond_edge": 0,
             "limit_violations": 0,
             "rate_violations": 0,
             "overruns": 0,
@@ -403,7 +411,8 @@ class Pipeline:
                 pk = self.park_pose
                 raw = Target(*(p + a * (c - p) for p, c in zip(pk.as_array(), raw.as_array())))
             target, sat = self.limiter(raw)
-            self.counters["saturated"] += int(sat)
+            self.counters["soft_limited"] += int(sat)
+            self.counters["beyond_edge"] += int(self.limiter.beyond_edge)
             self.counters["active_ticks"] += 1
         else:
             if self._was_active and not live:
@@ -601,7 +610,8 @@ class Pipeline:
             active_samples=c["active_ticks"],
             telemetry=st.as_dict(),
             samples_rejected=st.rejected_total,
-            samples_saturated=c["saturated"],
+            soft_limit_ticks=c["soft_limited"],
+            beyond_edge_ticks=c["beyond_edge"],
             limit_violations=c["limit_violations"],
             rate_violations=c["rate_violations"],
             watchdog_trips=c["watchdog_trips"],

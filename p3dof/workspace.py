@@ -374,8 +374,12 @@ class WorkspaceLimiter:
         e = self.edge_distance(a / r)
         return math.inf if e <= 0.0 else r / e
 
+    beyond_edge = False
+    """Whether the last target was beyond the workspace edge (``u`` >= 1: compressed inside)."""
+
     def __call__(self, target: Target) -> tuple[Target, bool]:
-        """(limited target, whether it was compressed)."""
+        """(limited target, whether it was compressed); :attr:`beyond_edge` says if it was outside."""
+        self.beyond_edge = False
         a = target.as_array()
         if not a.any():
             return target, False
@@ -389,7 +393,9 @@ class WorkspaceLimiter:
                 self.platform.inverse(target)
                 return target, False
             except UnreachableError:
+                self.beyond_edge = True
                 return self.platform.inverse(target, saturate=True).target, True
+        self.beyond_edge = u >= 1.0
         k, L = self.knee, self.L
         limited = target.scaled((k + (L - k) * math.tanh((u - k) / (L - k))) / u) if math.isfinite(u) else Target()
         try:

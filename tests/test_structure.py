@@ -184,6 +184,7 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "motor": 5,
     "sinks": 5,
     "controls": 5,
+    "perception": 6,
     "driver": 6,
     "controllers": 6,
     "pipeline": 7,
@@ -191,6 +192,7 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "scene": 8,
     "view": 8,
     "bench": 8,
+    "tuning": 8,
     "cli": 9,
 }
 

@@ -38,7 +38,7 @@ def view_address(text: str) -> Any:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
+def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any = None) -> None:
     print(title)
     print(f"  source {s.source} -> solver {s.solver} -> {s.sink} at {s.rate_hz:g} Hz")
     print(f"  samples: {s.samples} control ticks ({s.active_samples} driven by telemetry)")
@@ -47,9 +47,10 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
     print(f"  telemetry: {tel['accepted']} accepted of {tel['received']} received; rejected: {rej}")
     for name, mm in s.motors_deg.items():
         print(f"  {name}: min {mm['min']:+7.2f} deg  max {mm['max']:+7.2f} deg")
+    dt = 1.0 / s.rate_hz if s.rate_hz else 0.0
     print(
-        f"  saturated samples: {s.samples_saturated} "
-        "(soft-limited: beyond the knee of the way to the workspace edge, compressed, never outside)"
+        f"  time in the soft-limit zone: {s.soft_limit_ticks * dt:.1f} s ({s.soft_limit_ticks} ticks: near the "
+        f"workspace edge, compressed smoothly); beyond the edge (compressed inside): {s.beyond_edge_ticks * dt:.1f} s"
     )
     print(f"  limit violations: {s.limit_violations}   rate violations: {s.rate_violations}")
     print(f"  watchdog trips: {s.watchdog_trips}   overruns: {s.overruns}   solver failures: {s.solver_failures}")
@@ -72,11 +73,14 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary") -> None:
         )
     if s.interrupted:
         print("  stopped by a signal (Ctrl-C / SIGTERM / SIGHUP): parked and written")
+    if quality is not None:
+        for line in quality.lines():
+            print("  " + line)
     for f in s.files:
         print(f"  wrote {f}")
 
 
-def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> int:
+def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, title: str | None = None) -> int:
     from ..cueing import load_profile
     from ..outputs import CsvStream, check_output_dir
     from ..pipeline import MOTORS_COLUMNS, Pipeline, gain_study
@@ -164,20 +168,23 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
         if len(report.t):
             from ..view.replay import write_replay_html
 
-            title = f"p3dof {'demo' if offline else 'run'}: {source_url} -> {pipe.solver_name}"
+            html_title = f"p3dof {'demo' if offline else 'run'}: {source_url} -> {pipe.solver_name}"
             files.append(
                 write_replay_html(
-                    Path(out, "replay.html"), report.t, report.actual, report.target, pipe.platform, title=title
+                    Path(out, "replay.html"), report.t, report.actual, report.target, pipe.platform, title=html_title
                 )
             )
         summary.files = [str(f) for f in files]
     if offline:
         settings = sink.settings if isinstance(sink, SimulatedMotors) else None
         summary.gain_k_rms_deg = {f"{g.k:g}": g.rms_deg for g in gain_study(report, pipe.limits, settings=settings)}
+    quality = None
+    if (offline or out is not None) and report.active.any():
+        quality = _quality(report, pipe, out, summary)
     if args.json:
         print(json.dumps(summary.as_dict(), indent=2, default=float))
     else:
-        print_summary(summary, "p3dof demo summary" if offline else "p3dof run summary")
+        print_summary(summary, title or ("p3dof demo summary" if offline else "p3dof run summary"), quality)
     if summary.device_lost_at_s is not None:
         say(f"error: device lost at t = {summary.device_lost_at_s:.2f} s; platform state unknown")
         return EXIT_DEVICE
@@ -189,6 +196,26 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool) -> i
         )
         return EXIT_NO_TELEMETRY
     return EXIT_OK
+
+
+def _quality(report: Any, pipe: Any, out: str | Path | None, summary: RunSummary) -> Any:
+    """The cueing-quality report of a run (into the summary; ``perception.png`` with ``out``)."""
+    from ..perception import assess, plot_perception
+
+    q = assess(
+        report.t,
+        report.telemetry,
+        report.actual,
+        report.target,
+        pipe.platform,
+        report.active,
+        summary.soft_limit_ticks,
+        summary.beyond_edge_ticks,
+    )
+    summary.perception = q.as_dict()
+    if out is not None:
+        summary.files.append(str(plot_perception(q, Path(out, "perception.png"))))
+    return q
 
 
 def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, rig: Any, source_url: str) -> Any:
@@ -250,6 +277,93 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     return _run_pipeline(args, args.source, offline=False)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    """Search the cueing profile for the best perceived-motion score on a recording."""
+    from ..cueing import load_profile, save_profile
+    from ..telemetry import open_source
+    from ..tuning import tune
+
+    if args.algorithm != "classical":
+        raise InvalidInputError(
+            "--algorithm", args.algorithm, "only 'classical' can be tuned: the MPC cueing is not implemented yet"
+        )
+    rec = args.recording
+    if "://" not in rec and rec != "sample":
+        rec = ("ibt://" if rec.lower().endswith(".ibt") else "file://") + rec
+    from ..telemetry import ReplaySource
+
+    src = open_source(rec)
+    if not isinstance(src, ReplaySource):
+        raise InvalidInputError(
+            "RECORDING", args.recording, "must be a recording: a .csv / .csv.gz / .ibt file or sample"
+        )
+    samples = list(src.samples)
+    if args.duration:
+        samples = [s for s in samples if s.t - samples[0].t <= args.duration]
+    rig = rig_from_args(args)
+    start = load_profile(args.profile if args.profile else rig.profile_for(rec))
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise OutputError(f"{out}: is a directory; --out takes the profile file to write")
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.evaluations, desc="tune", unit="run", file=sys.stderr)
+
+    def progress(n: int, cost: float, best: float) -> None:
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(f"best score {-best:+.3f}")
+        elif n == 1 or n % 5 == 0 or n == args.evaluations:
+            say(f"tune: run {n}/{args.evaluations}, best cost {best:+.3f}")
+
+    try:
+        res = tune(
+            samples, start, rig, evaluations=args.evaluations, seed=args.seed, margin=args.margin, progress=progress
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    path = save_profile(out, res.profile)
+    head = [
+        f"# tuned by `p3dof tune {args.recording}` ({res.evaluations} runs, seed {args.seed}, margin {args.margin:g}):",
+        f"# perceived-motion score {res.before.score:+.3f} -> {res.after.score:+.3f} (p3dof.perception; higher is better)",
+    ]
+    head += [f"#   {k}: {a:.4g} -> {b:.4g}" for k, (a, b) in res.values.items()]
+    text = path.read_text()
+    path.write_text("\n".join(head) + "\n" + text)
+    load_profile(path)  # it must load as written
+    print(f"p3dof tune: {args.recording}, {len(samples)} samples, {res.evaluations} runs")
+    print("before:")
+    for line in res.before.lines():
+        print("  " + line)
+    print("after:")
+    for line in res.after.lines():
+        print("  " + line)
+    print("changed:")
+    for k, (a, b) in res.values.items():
+        print(f"  {k:<26} {a:8.4g} -> {b:8.4g}")
+    print(f"wrote {path} (try: p3dof demo --profile {path})")
+    return EXIT_OK
+
+
+def cmd_assess(args: argparse.Namespace) -> int:
+    """A recording through the cueing, IK and motor model, offline, with the cueing-quality report."""
+    rec = args.recording
+    if "://" not in rec and rec != "sample":
+        rec = ("ibt://" if rec.lower().endswith(".ibt") else "file://") + rec
+    from ..telemetry import SOURCES, scheme_of
+
+    if scheme_of(rec) not in ("sample", "file", "ibt"):
+        raise InvalidInputError(
+            "RECORDING", args.recording, "must be a recording: a .csv / .csv.gz / .ibt file or sample"
+        )
+    if scheme_of(rec) not in SOURCES.names():
+        raise InvalidInputError("RECORDING", args.recording, "unknown recording type")
+    return _run_pipeline(args, rec, offline=True, title="p3dof assess summary")
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -497,6 +611,34 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser("run", help="live: telemetry source -> cueing -> IK -> motors (Ctrl-C parks)")
     _add_run_args(p, with_source=True)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser(
+        "assess",
+        help="how good is the motion: a recording through the cueing and the motor model, with the "
+        "perceived-motion quality report (car vs seat) and perception.png",
+    )
+    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+    _add_run_args(p, with_source=False)
+    p.set_defaults(func=cmd_assess)
+
+    p = sub.add_parser(
+        "tune",
+        help="search the cueing profile for the best perceived-motion score on a recording (writes a profile)",
+    )
+    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+    p.add_argument("--out", required=True, metavar="PROFILE", help="the profile TOML to write")
+    p.add_argument("--algorithm", choices=["classical", "mpc"], default="classical", help="cueing to tune")
+    p.add_argument("--profile", metavar="FILE", help="start from this profile (default: the rig's, else bundled)")
+    p.add_argument(
+        "--evaluations", type=int, default=40, metavar="N", help="runs the search may make (default 40; each one pass)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the search (reproducible; default 0)")
+    p.add_argument(
+        "--margin", type=ranged(0.0, 0.5, ""), default=0.1, metavar="F", help="share of the reach to keep unused (0.1)"
+    )
+    p.add_argument("--duration", type=positive, metavar="S", help="tune on the first S seconds only")
+    add_rig_arg(p)
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("view", help="replay a recorded run (run/demo --out DIR) in the live view in a browser")
     p.add_argument("recording", metavar="DIR", help="a run directory with motors.csv (or the motors.csv itself)")

@@ -143,6 +143,11 @@ class ReplaySource(Source):
         return cls(samples, url, rej)
 
     @property
+    def samples(self) -> list[TelemetrySample]:
+        """The samples of the recording (valid ones, in order)."""
+        return self._samples
+
+    @property
     def duration(self) -> float:
         return (self._samples[-1].t - self._t0) if self._samples else 0.0
 

@@ -1,0 +1,180 @@
+"""Auto-tuning of the classical washout on a recording (``p3dof tune``).
+
+The search maximises the perceived-motion ``score`` of :mod:`p3dof.perception` on the recording,
+run offline through the whole pipeline (cueing, soft limit, IK, motor model), subject to the rig's
+limits: the cost is ``-score`` plus penalties for cueing beyond the workspace edge (the fraction of
+time it asked for more than the rig has) and for using more than ``1 - margin`` of the reach in any
+DOF. The motor speed and acceleration limits hold by construction (the pipeline clamps every
+command; a profile that leans on the clamps shows up as delay and lower correlation, so it scores
+worse). The optimiser is scipy's bounded Nelder-Mead (derivative-free) in normalised coordinates,
+started from the given profile, with a fixed seed for the initial simplex, so a run is reproducible.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .cueing import Profile
+from .exceptions import InvalidInputError
+
+__all__ = ["PARAMETERS", "TuneResult", "evaluate", "tune"]
+
+PARAMETERS: dict[str, tuple[str, str, float, float]] = {
+    # name: (section, key, low, high)
+    "tilt.gain_pitch": ("tilt", "gain_pitch", 0.2, 2.0),
+    "tilt.gain_roll": ("tilt", "gain_roll", 0.2, 2.0),
+    "tilt.lp_omega_radps": ("tilt", "lp_omega_radps", 1.0, 12.0),
+    "tilt.max_tilt_deg": ("tilt", "max_tilt_deg", 3.0, 20.0),
+    "tilt.rate_limit_deg_s": ("tilt", "rate_limit_deg_s", 1.0, 12.0),
+    "heave.gain": ("heave", "gain", 0.0, 3.0),
+    "heave.hp_omega_radps": ("heave", "hp_omega_radps", 0.5, 6.0),
+    "rotation.gain_roll": ("rotation", "gain_roll", 0.0, 2.0),
+    "rotation.gain_pitch": ("rotation", "gain_pitch", 0.0, 2.0),
+    "rotation.hp_omega_radps": ("rotation", "hp_omega_radps", 0.2, 4.0),
+}
+"""The classical profile's searched keys and their bounds (units in the key names)."""
+
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` found.
+
+    Attributes:
+        profile: The best profile; before / after: its quality reports (:class:`CueingQuality`).
+        evaluations: Runs made; history: (evaluation, cost, score) of each.
+        values: The searched keys' values, before and after.
+    """
+
+    profile: Profile
+    before: Any
+    after: Any
+    evaluations: int
+    history: list[tuple[int, float, float]] = field(default_factory=list)
+    values: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+
+def _with(profile: Profile, values: dict[str, float]) -> Profile:
+    out = copy.deepcopy(profile)
+    for name, v in values.items():
+        sec, key, _lo, _hi = PARAMETERS[name]
+        setattr(getattr(out, sec), key, float(v))
+    return out
+
+
+def evaluate(samples: list[Any], profile: Profile, rig: Any, margin: float = 0.1) -> tuple[float, Any]:
+    """(cost, quality report) of ``profile`` on ``samples`` with ``rig`` (offline, simulated motors)."""
+    from .kinematics import Platform
+    from .perception import assess
+    from .pipeline import Pipeline
+    from .telemetry import ReplaySource
+
+    pipe = Pipeline(ReplaySource(samples, "tune"), profile=profile, platform=Platform(rig.geometry), limits=rig.limits)
+    rep = pipe.run_offline(progress=False)
+    q = assess(
+        rep.t,
+        rep.telemetry,
+        rep.actual,
+        rep.target,
+        pipe.platform,
+        rep.active,
+        rep.summary.soft_limit_ticks,
+        rep.summary.beyond_edge_ticks,
+    )
+    over = sum(max(0.0, w["max"] - (1.0 - margin)) for w in q.workspace.values())
+    beyond = q.beyond_edge_s / max(q.duration_s, 1e-9)
+    cost = -q.score + 2.0 * beyond + 2.0 * over
+    if rep.summary.limit_violations or rep.summary.rate_violations:  # never (clamped), but never accepted
+        cost += 10.0
+    return cost, q
+
+
+def tune(
+    samples: list[Any],
+    profile: Profile,
+    rig: Any,
+    evaluations: int = 40,
+    seed: int = 0,
+    margin: float = 0.1,
+    parameters: tuple[str, ...] | None = None,
+    progress: Callable[[int, float, float], None] | None = None,
+) -> TuneResult:
+    """Search the classical profile's :data:`PARAMETERS` for the best score on ``samples``.
+
+    Args:
+        samples: The recording (telemetry samples).
+        profile: The starting point (kept where the search has no key).
+        rig: Geometry and limits (:class:`p3dof.rig.Rig`).
+        evaluations: Runs the search may make (each is one offline pass over ``samples``).
+        seed: Seed of the initial simplex (reproducible runs).
+        margin: Share of the reach in each DOF to keep unused.
+        parameters: The keys to search (default all of :data:`PARAMETERS`).
+        progress: Called after each run with (evaluation, cost, best cost so far).
+
+    Raises:
+        InvalidInputError: No samples, unknown parameter names, fewer than 2 evaluations.
+    """
+    from scipy.optimize import minimize
+
+    if not samples:
+        raise InvalidInputError("recording", "empty", "has no samples to tune on")
+    names = tuple(parameters or PARAMETERS)
+    unknown = [n for n in names if n not in PARAMETERS]
+    if unknown:
+        raise InvalidInputError("parameters", unknown, f"unknown; choose from {', '.join(PARAMETERS)}")
+    if evaluations < 2:
+        raise InvalidInputError("evaluations", evaluations, "must be at least 2")
+    lo = np.array([PARAMETERS[n][2] for n in names])
+    hi = np.array([PARAMETERS[n][3] for n in names])
+    x0 = np.array([getattr(getattr(profile, PARAMETERS[n][0]), PARAMETERS[n][1]) for n in names], float)
+    u0 = np.clip((x0 - lo) / (hi - lo), 0.0, 1.0)
+    history: list[tuple[int, float, float]] = []
+    cache: dict[tuple[float, ...], tuple[float, Any]] = {}
+    best = [math.inf]
+
+    def cost(u: np.ndarray) -> float:
+        u = np.clip(u, 0.0, 1.0)
+        key = tuple(np.round(u, 6))
+        if key not in cache:
+            if len(history) >= evaluations:
+                return math.inf  # budget spent: the optimiser stops on maxfev anyway
+            c, q = evaluate(samples, _with(profile, dict(zip(names, lo + u * (hi - lo)))), rig, margin)
+            cache[key] = (c, q)
+            best[0] = min(best[0], c)
+            history.append((len(history) + 1, c, q.score))
+            if progress is not None:
+                progress(len(history), c, best[0])
+        return cache[key][0]
+
+    c0 = cost(u0)
+    before = cache[tuple(np.round(u0, 6))][1]
+    rng = np.random.default_rng(seed)
+    step = 0.15
+    simplex = [u0] + [
+        np.clip(u0 + step * rng.choice([-1.0, 1.0]) * np.eye(len(names))[i], 0, 1) for i in range(len(names))
+    ]
+    minimize(
+        cost,
+        u0,
+        method="Nelder-Mead",
+        bounds=[(0.0, 1.0)] * len(names),
+        options={"maxfev": max(1, evaluations - 1), "initial_simplex": np.array(simplex), "xatol": 1e-3, "fatol": 1e-4},
+    )
+    key, (cbest, qbest) = min(cache.items(), key=lambda kv: kv[1][0])
+    ubest = np.array(key)
+    if cbest >= c0:  # nothing better found: keep the starting profile
+        ubest, qbest = u0, before
+    values = dict(zip(names, lo + ubest * (hi - lo)))
+    return TuneResult(
+        profile=_with(profile, values),
+        before=before,
+        after=qbest,
+        evaluations=len(history),
+        history=history,
+        values={n: (float(a), float(b)) for n, a, b in zip(names, x0, [values[n] for n in names])},
+    )
