@@ -161,14 +161,24 @@ class PlatformSettings:
     motor_gain_k: float = 0.0
 
 
+def _mpc_settings() -> Any:
+    from .cueing_mpc import MpcSettings
+
+    return MpcSettings()
+
+
 @dataclass
 class Profile:
-    """A cueing profile (TOML sections [heave], [tilt], [rotation], [platform])."""
+    """A cueing profile (TOML: top-level ``algorithm``, sections [heave], [tilt], [rotation],
+    [platform], and [mpc] for ``algorithm = "mpc"``)."""
 
     heave: HeaveSettings = field(default_factory=HeaveSettings)
     tilt: TiltSettings = field(default_factory=TiltSettings)
     rotation: RotationSettings = field(default_factory=RotationSettings)
     platform: PlatformSettings = field(default_factory=PlatformSettings)
+    mpc: Any = field(default_factory=_mpc_settings)
+    algorithm: str = "classical"
+    """``"classical"`` (washout, the default) or ``"mpc"`` (:mod:`p3dof.cueing_mpc`)."""
 
 
 _RANGES: dict[str, tuple[float, float]] = {
@@ -192,7 +202,15 @@ _RANGES: dict[str, tuple[float, float]] = {
 }
 """Allowed value of each numeric profile key (units in the key names)."""
 
-_SECTIONS = {"heave": HeaveSettings, "tilt": TiltSettings, "rotation": RotationSettings, "platform": PlatformSettings}
+_SECTIONS = {
+    "heave": HeaveSettings,
+    "tilt": TiltSettings,
+    "rotation": RotationSettings,
+    "platform": PlatformSettings,
+    "mpc": None,
+}
+ALGORITHMS = ("classical", "mpc")
+MPC_PROFILE_PATH = Path(__file__).resolve().parent / "data" / "mpc_profile.toml"
 
 
 def load_profile(path: str | Path | dict[str, Any] | None = None) -> Profile:
@@ -205,6 +223,8 @@ def load_profile(path: str | Path | dict[str, Any] | None = None) -> Profile:
     """
     if isinstance(path, dict):
         return _profile_from(path)
+    if path == "mpc":  # the bundled MPC profile
+        path = MPC_PROFILE_PATH
     src = Path(path or DEFAULT_PROFILE_PATH)
     try:
         data = tomllib.loads(src.read_text())
@@ -215,9 +235,20 @@ def load_profile(path: str | Path | dict[str, Any] | None = None) -> Profile:
     return _profile_from(data)
 
 
+def _mpc_ranges() -> dict[str, tuple[float, float]]:
+    from .cueing_mpc import MPC_RANGES
+
+    return MPC_RANGES
+
+
 def _profile_from(data: dict[str, Any]) -> Profile:
     prof = Profile()
     for sec, content in data.items():
+        if sec == "algorithm":
+            if content not in ALGORITHMS:
+                raise InvalidInputError("algorithm", content, f"must be one of {', '.join(ALGORITHMS)}")
+            prof.algorithm = content
+            continue
         if not isinstance(content, dict):
             raise InvalidInputError(f"{sec}", content, f"must be a [{sec}] table; sections: {', '.join(_SECTIONS)}")
         if sec not in _SECTIONS:
@@ -235,7 +266,7 @@ def _profile_from(data: dict[str, Any]) -> Profile:
                 if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
                     raise InvalidInputError(f"{sec}.{key}", val, "must be a finite number")
                 val = float(val)
-                lo, hi = _RANGES.get(key, (-math.inf, math.inf))
+                lo, hi = (_mpc_ranges() if sec == "mpc" else _RANGES).get(key, (-math.inf, math.inf))
                 if not lo <= val <= hi:
                     raise InvalidInputError(f"{sec}.{key}", val, f"must be in [{lo:g}, {hi:g}]")
             setattr(obj, key, val)
@@ -358,6 +389,8 @@ def save_profile(
         if key not in root or not isinstance(root[key], dict):
             root[key] = tomlkit.table()
         root = root[key]
+    if out.algorithm != "classical" or "algorithm" in root:
+        root["algorithm"] = out.algorithm
     for sec in _SECTIONS:
         tab = root.get(sec)
         if tab is None:

@@ -25,8 +25,9 @@ microstep staircase does not read as rate spikes). Both go through the same mode
 force, roll and pitch rate) the report gives the Pearson correlation, the delay (the lag of the
 cross-correlation peak, seat behind the car positive), the RMS error, the false-cue time (the seat's
 perceived signal beyond the threshold with the sign opposite to the car's) and the workspace used
-per DOF; a single ``score`` (mean over the channels with motion of correlation minus the false-cue
-fraction, in [-1, 1]) ranks cueings.
+per DOF; a single ``score`` ranks cueings: the mean over the channels with motion of the correlation
+times the share of the car's perceived motion the seat reproduces (seat RMS / car RMS, at most 1),
+minus the false-cue fraction, in [-2, 1] (a well-shaped but faint cue scores low, as it feels).
 """
 
 from __future__ import annotations
@@ -173,7 +174,8 @@ class CueingQuality:
         channels: :class:`ChannelQuality` per name in :data:`CHANNELS`.
         workspace: Per DOF (heave, roll, pitch): ``max`` and ``rms`` of the target over the
             reachable extent in that direction (1 = the edge).
-        score: Mean over the channels with a defined correlation of (r - false-cue fraction).
+        score: Mean over the channels with a defined correlation of
+            (r * min(1, seat RMS / car RMS) - false-cue fraction).
         duration_s: Time assessed [s]; soft_limit_s / beyond_edge_s: time in the soft-limit zone,
             and time the cueing asked for more than the workspace (compressed inside) [s].
     """
@@ -331,7 +333,11 @@ def assess(
         "roll": use(tg[:, 1], ext.roll, ext.roll),
         "pitch": use(tg[:, 2], ext.pitch_nose_down, ext.pitch_nose_up),
     }
-    scored = [q.correlation - q.false_cue_fraction for q in channels.values() if q.correlation is not None]
+    scored = [
+        q.correlation * min(1.0, q.seat_rms / q.car_rms) - q.false_cue_fraction
+        for q in channels.values()
+        if q.correlation is not None and q.car_rms > 0
+    ]
     q = CueingQuality(
         channels=channels,
         workspace=workspace,

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from .controls import Controls, Gains
-from .cueing import MotionCueing, Profile, load_profile
+from .cueing import Profile, load_profile
+from .cueing_mpc import create_cueing
 from .exceptions import DeviceLostError, InvalidInputError, P3dofError
 from .kinematics import Platform
 from .limits import MotorLimits
@@ -167,6 +168,7 @@ class RunSummary:
         device: Device counters (device runs).
         files: Files written.
         interrupted: The run was stopped by Ctrl-C / a signal.
+        cueing: The cueing's own counters (MPC: solves, fallbacks, solve time p50/p99 [ms]).
         perception: The cueing-quality report (:meth:`p3dof.perception.CueingQuality.as_dict`),
             when one was made (``demo``, ``run --out``, ``assess``).
     """
@@ -201,6 +203,7 @@ class RunSummary:
     solver_failures: int = 0
     device_lost_at_s: float | None = None
     perception: dict[str, Any] | None = None
+    cueing: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""
@@ -310,7 +313,7 @@ class Pipeline:
         self.sink = sink if sink is not None else SimulatedMotors()
         self.platform = platform or Platform()
         self.profile = profile or load_profile()
-        self.cueing = MotionCueing(self.profile)
+        self.cueing = create_cueing(self.profile, self.platform, 1.0 / rate)
         p = self.profile.platform
         self.limiter = WorkspaceLimiter(self.platform, p.soft_knee, p.soft_margin)
         lim = limits if limits is not None else MotorLimits.from_geometry(self.platform.geometry)
@@ -610,6 +613,7 @@ class Pipeline:
             active_samples=c["active_ticks"],
             telemetry=st.as_dict(),
             samples_rejected=st.rejected_total,
+            cueing=self.cueing.timing() if hasattr(self.cueing, "timing") else {},
             soft_limit_ticks=c["soft_limited"],
             beyond_edge_ticks=c["beyond_edge"],
             limit_violations=c["limit_violations"],

@@ -128,7 +128,7 @@ def test_demo_and_assess_print_the_report_and_draw_it(tmp_path):
     d = json.loads(j.stdout)
     ch = d["perception"]["channels"]
     assert set(ch) == {"longitudinal", "lateral", "vertical", "roll_rate", "pitch_rate"}
-    assert -1 <= d["perception"]["score"] <= 1 and ch["lateral"]["correlation"] > 0.3  # the seat follows the car
+    assert -2 <= d["perception"]["score"] <= 1 and ch["lateral"]["correlation"] > 0.3  # the seat follows the car
     assert d["soft_limit_ticks"] >= d["beyond_edge_ticks"] >= 0
     for bad, match in (("forza://:5300", "must be a recording"), (str(tmp_path / "none.csv"), "no such")):
         b = subprocess.run([sys.executable, "-m", "p3dof", "assess", bad], capture_output=True, text=True, timeout=60)

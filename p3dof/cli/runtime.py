@@ -52,6 +52,12 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any 
         f"  time in the soft-limit zone: {s.soft_limit_ticks * dt:.1f} s ({s.soft_limit_ticks} ticks: near the "
         f"workspace edge, compressed smoothly); beyond the edge (compressed inside): {s.beyond_edge_ticks * dt:.1f} s"
     )
+    if s.cueing:
+        c = s.cueing
+        print(
+            f"  MPC cueing: {c['solves']:.0f} solves, solve time p50 {c['solve_ms_p50']:.2f} ms, p99 "
+            f"{c['solve_ms_p99']:.2f} ms; {c['fallbacks']:.0f} fallbacks to the classical washout"
+        )
     print(f"  limit violations: {s.limit_violations}   rate violations: {s.rate_violations}")
     print(f"  watchdog trips: {s.watchdog_trips}   overruns: {s.overruns}   solver failures: {s.solver_failures}")
     print(
