@@ -161,6 +161,12 @@ class PlatformSettings:
     motor_gain_k: float = 0.0
 
 
+def _effects_settings() -> Any:
+    from .effects import EffectsSettings
+
+    return EffectsSettings()
+
+
 def _mpc_settings() -> Any:
     from .cueing_mpc import MpcSettings
 
@@ -177,6 +183,7 @@ class Profile:
     rotation: RotationSettings = field(default_factory=RotationSettings)
     platform: PlatformSettings = field(default_factory=PlatformSettings)
     mpc: Any = field(default_factory=_mpc_settings)
+    effects: Any = field(default_factory=_effects_settings)
     algorithm: str = "classical"
     """``"classical"`` (washout, the default) or ``"mpc"`` (:mod:`p3dof.cueing_mpc`)."""
 
@@ -208,6 +215,7 @@ _SECTIONS = {
     "rotation": RotationSettings,
     "platform": PlatformSettings,
     "mpc": None,
+    "effects": None,
 }
 ALGORITHMS = ("classical", "mpc")
 MPC_PROFILE_PATH = Path(__file__).resolve().parent / "data" / "mpc_profile.toml"
@@ -233,6 +241,12 @@ def load_profile(path: str | Path | dict[str, Any] | None = None) -> Profile:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise InvalidInputError("profile", str(src), f"not a valid TOML file: {e}") from None
     return _profile_from(data)
+
+
+def _effect_ranges() -> dict[str, tuple[float, float]]:
+    from .effects import EFFECT_RANGES
+
+    return EFFECT_RANGES
 
 
 def _mpc_ranges() -> dict[str, tuple[float, float]]:
@@ -266,7 +280,8 @@ def _profile_from(data: dict[str, Any]) -> Profile:
                 if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
                     raise InvalidInputError(f"{sec}.{key}", val, "must be a finite number")
                 val = float(val)
-                lo, hi = (_mpc_ranges() if sec == "mpc" else _RANGES).get(key, (-math.inf, math.inf))
+                ranges = _mpc_ranges() if sec == "mpc" else _effect_ranges() if sec == "effects" else _RANGES
+                lo, hi = ranges.get(key, (-math.inf, math.inf))
                 if not lo <= val <= hi:
                     raise InvalidInputError(f"{sec}.{key}", val, f"must be in [{lo:g}, {hi:g}]")
             setattr(obj, key, val)
@@ -301,12 +316,20 @@ class MotionCueing:
         self.last: dict[str, float] = {}
         self.live = (1.0, 1.0, 1.0, 1.0)
         """Live multipliers (master, heave, tilt, rotation) on the profile's gains (the view's sliders)."""
+        from .effects import Effects
+
+        fx = self.profile.effects
+        self.effects = Effects(fx) if fx.any else None
+        self.last_effects = (0.0, 0.0, 0.0)
+        """The ``[effects]`` layer, or None when every effect is off (the output is then the washout's)."""
 
     def reset(self) -> None:
         for f in (self.heave_tf, self.lp_x, self.lp_y, self.rot_roll, self.rot_pitch):
             f.reset()
         self.tilt_rate_pitch.reset()
         self.tilt_rate_roll.reset()
+        if self.effects is not None:
+            self.effects.reset()
 
     def update(self, s: TelemetrySample, dt: float) -> Target:
         """Advance the filters by ``dt`` [s] with sample ``s``; return the (unlimited) target."""
@@ -332,6 +355,10 @@ class MotionCueing:
         roll, pitch = roll_t + roll_r, pitch_t + pitch_r
         hc = p.rotation_center_height_m
         heave += hc * (1.0 - math.cos(roll) * math.cos(pitch))
+        if self.effects is not None:
+            eh, er, ep = self.effects.update(s, dt)
+            self.last_effects = (gm * eh, gm * er, gm * ep)
+            heave, roll, pitch = heave + gm * eh, roll + gm * er, pitch + gm * ep
         self.last = {
             "heave": heave,
             "roll_tilt": roll_t,

@@ -305,6 +305,9 @@ class MpcCueing:
         for name, ui in zip(("heave", "roll", "pitch"), u):
             self.ch[name].advance(float(ui), d[name], dt)
         out = self._target()
+        if self.fallback.effects is not None:  # the [effects] offsets, computed by the washout's layer
+            eh, er, ep = self.fallback.last_effects
+            out = Target(out.heave + eh, out.roll + er, out.pitch + ep)
         self.last = {"heave": out.heave, "roll_tilt": out.roll, "pitch_tilt": out.pitch, "fallback": 0.0}
         return out
 

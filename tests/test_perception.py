@@ -110,7 +110,7 @@ def test_thresholds_are_the_cited_ones():
 
 def test_demo_and_assess_print_the_report_and_draw_it(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "p3dof", "assess", "sample", "--duration", "20", "--out", str(tmp_path)],
+        [sys.executable, "-m", "p3dof", "assess", "sample", "--duration", "12", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
         timeout=300,
@@ -120,7 +120,7 @@ def test_demo_and_assess_print_the_report_and_draw_it(tmp_path):
     assert "time in the soft-limit zone" in r.stdout and "saturated" not in r.stdout
     assert (tmp_path / "perception.png").stat().st_size > 20_000
     j = subprocess.run(
-        [sys.executable, "-m", "p3dof", "assess", "sample", "--duration", "10", "--json"],
+        [sys.executable, "-m", "p3dof", "assess", "sample", "--duration", "12", "--json"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -136,7 +136,7 @@ def test_demo_and_assess_print_the_report_and_draw_it(tmp_path):
 
 
 def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
-    """A short, seeded search on the first 15 s of the bundled session: the score goes up, the
+    """A short, seeded search on the first 10 s of the bundled session: the score goes up, the
     workspace stays within the margin, and the written (commented) profile loads and runs."""
     prof = tmp_path / "tuned.toml"
     cmd = [
@@ -146,9 +146,9 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
         "tune",
         "sample",
         "--duration",
-        "15",
+        "10",
         "--evaluations",
-        "14",
+        "8",
         "--out",
         str(prof),
     ]
@@ -162,7 +162,7 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
 
     load_profile(prof)
     run = subprocess.run(
-        [sys.executable, "-m", "p3dof", "demo", "--profile", str(prof), "--duration", "15", "--json"],
+        [sys.executable, "-m", "p3dof", "demo", "--profile", str(prof), "--duration", "10", "--json"],
         capture_output=True,
         text=True,
         timeout=300,

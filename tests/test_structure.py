@@ -182,6 +182,7 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "telemetry": 5,
     "cueing": 5,
     "cueing_mpc": 5,
+    "effects": 5,
     "motor": 5,
     "sinks": 5,
     "controls": 5,

@@ -9,6 +9,7 @@ page ``SPageFilePhysics`` and the graphics page status. All little-endian; sizes
 from __future__ import annotations
 
 import contextlib
+import math
 import socket
 import struct
 import time
@@ -155,6 +156,8 @@ def decode_ac_physics(page: bytes, t: float, status: int = 2, signs: AxisSigns =
     wx, wy, wz = struct.unpack_from("<3f", page, off["localAngularVel"])
     heading, pitch, roll = struct.unpack_from("<3f", page, off["heading"])
     (speed_kmh,) = struct.unpack_from("<f", page, off["speedKmh"])
+    gear, rpm = struct.unpack_from("<ii", page, 16)  # AC: 0 reverse, 1 neutral, 2 first ...
+    susp = struct.unpack_from("<4f", page, 184)  # suspensionTravel [m], FL FR RL RR
     s = signs
     return TelemetrySample(
         t=t,
@@ -163,6 +166,9 @@ def decode_ac_physics(page: bytes, t: float, status: int = 2, signs: AxisSigns =
         orientation=(roll, -pitch, heading),
         speed=speed_kmh / 3.6,
         state=AC_STATUS.get(int(status), GameState.MENU),
+        rpm=float(rpm) if 0 <= rpm <= 30000 else None,
+        gear=gear - 1 if 0 <= gear <= 13 else None,
+        suspension=susp if all(math.isfinite(x) and abs(x) < 1.0 for x in susp) else None,
     )
 
 

@@ -43,6 +43,7 @@ def decode_forza(data: bytes, t: float | None = None) -> TelemetrySample:
         orientation=(roll, pitch, yaw),
         speed=math.sqrt(vx * vx + vy * vy + vz * vz),
         state=GameState.DRIVING if is_race_on else GameState.PAUSED,
+        rpm=v[4] if 0 <= v[4] <= 30000 else None,  # CurrentEngineRpm
     )
 
 

@@ -73,6 +73,8 @@ OPTIONAL: tuple[str, ...] = (
     "IsInGarage",
     "OnPitRoad",
     "IsReplayPlaying",
+    "RPM",
+    "Gear",
 )
 
 
@@ -164,6 +166,8 @@ def decode_row(row: bytes, variables: dict[str, IrsdkVar]) -> TelemetrySample:
         orientation=(g("Roll", 0.0), g("Pitch", 0.0), g("Yaw", 0.0)),
         speed=abs(v["Speed"]),
         state=state,
+        rpm=v["RPM"] if "RPM" in v and 0 <= v["RPM"] <= 30000 else None,
+        gear=int(v["Gear"]) if "Gear" in v and -1 <= v["Gear"] <= 12 else None,
     )
 
 
@@ -332,6 +336,7 @@ STANDARD_VARS: tuple[tuple[str, int, str], ...] = (
     ("OnPitRoad", 1, ""),
     ("IsReplayPlaying", 1, ""),
     ("Gear", 2, ""),
+    ("RPM", 4, "revs/min"),
 )
 
 

@@ -27,6 +27,7 @@ vector, the mirror flips it) (wZ, -wX, -wY). If a game version disagrees, the cu
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 
@@ -76,6 +77,9 @@ def decode_pcars2_telemetry(data: bytes, t: float, state: GameState = GameState.
     (speed,) = struct.unpack_from("<f", data, SPEED_OFFSET)
     v = VECTORS.unpack_from(data, VECTORS_OFFSET)
     require_finite("pCARS2 telemetry", (speed, *v[:3], *v[9:15]))
+    (rpm,) = struct.unpack_from("<H", data, 40)
+    g = data[45] & 0x0F  # low nibble: gear (15 = reverse), high nibble: number of gears
+    susp = struct.unpack_from("<4f", data, 312)  # sSuspensionTravel [m], FL FR RL RR
     ox, oy, oz = v[0:3]
     wx, wy, wz = v[9:12]
     ax, ay, az = v[12:15]
@@ -86,6 +90,9 @@ def decode_pcars2_telemetry(data: bytes, t: float, state: GameState = GameState.
         orientation=(oz, -ox, -oy),
         speed=abs(speed),
         state=state,
+        rpm=float(rpm),
+        gear=-1 if g == 15 else (g if g <= 12 else None),
+        suspension=susp if all(math.isfinite(x) and abs(x) < 1.0 for x in susp) else None,
     )
 
 

@@ -51,12 +51,16 @@ def decode_rf2_vehicle(rec: bytes) -> TelemetrySample:
     wx, wy, wz = struct.unpack_from("<3d", rec, _ROT)
     if not all(math.isfinite(v) for v in (et, lvx, lvy, lvz, ax, ay, az, wx, wy, wz)):
         raise TelemetryError("nonfinite", "rF2 telemetry: non-finite field")
+    (gear,) = struct.unpack_from("<i", rec, _GEAR)
+    (rpm,) = struct.unpack_from("<d", rec, _RPM)
     return TelemetrySample(
         t=et,
         accel=(-az, ax, ay),
         angular_velocity=(wz, -wx, -wy),
         speed=math.sqrt(lvx * lvx + lvy * lvy + lvz * lvz),
         state=GameState.DRIVING,
+        rpm=rpm if math.isfinite(rpm) and 0 <= rpm <= 30000 else None,
+        gear=gear if -1 <= gear <= 12 else None,
     )
 
 

@@ -59,6 +59,13 @@ class TelemetrySample:
             positive pitch: nose down, as the platform conventions).
         speed: [m/s].
         state: :class:`GameState`.
+        rpm: Engine speed [rev/min], where the game sends it (the effects layer), else None.
+        gear: Gear (-1 reverse, 0 neutral, 1.. forward), where the game sends it, else None.
+        suspension: Suspension travel per wheel (front left, front right, rear left, rear right)
+            [m, compression positive], where the game sends it, else None.
+        surface: 0 road, 1 kerb / rumble strip, 2 off the road, where the game says so, else None.
+
+    The optional fields feed :mod:`p3dof.effects` only; recordings (CSV) keep the motion fields.
     """
 
     t: float
@@ -67,6 +74,10 @@ class TelemetrySample:
     orientation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     speed: float = 0.0
     state: GameState = GameState.DRIVING
+    rpm: float | None = None
+    gear: int | None = None
+    suspension: tuple[float, float, float, float] | None = None
+    surface: int | None = None
 
     def as_row(self) -> list[float]:
         return [self.t, *self.accel, *self.angular_velocity, *self.orientation, self.speed, int(self.state)]
@@ -127,3 +138,21 @@ def validate(s: TelemetrySample, last_t: float | None = None) -> None:
         raise TelemetryError("time_backwards", f"t={s.t:.6f} s after t={last_t:.6f} s")
     if s.state not in GameState.__members__.values():
         raise TelemetryError("bad_state", repr(s.state))
+    _validate_extras(s)
+
+
+def _validate_extras(s: TelemetrySample) -> None:
+    """The optional effect fields: absent, or finite and plausible (``out_of_range`` otherwise)."""
+    if s.rpm is not None and not (isinstance(s.rpm, (int, float)) and math.isfinite(s.rpm) and 0 <= s.rpm <= 30000):
+        raise TelemetryError("out_of_range", f"implausible rpm {s.rpm!r}")
+    if s.gear is not None and not (isinstance(s.gear, int) and -1 <= s.gear <= 12):
+        raise TelemetryError("out_of_range", f"implausible gear {s.gear!r}")
+    if s.suspension is not None:
+        try:
+            ok = len(s.suspension) == 4 and all(math.isfinite(float(x)) and abs(float(x)) < 1.0 for x in s.suspension)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise TelemetryError("out_of_range", f"implausible suspension travel {s.suspension!r}")
+    if s.surface is not None and s.surface not in (0, 1, 2):
+        raise TelemetryError("out_of_range", f"unknown surface {s.surface!r}")
