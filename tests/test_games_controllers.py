@@ -97,26 +97,67 @@ def _constant(accel, state=GameState.DRIVING, T=6.0, dt=0.01):
     return [TelemetrySample(i * dt, accel, (0, 0, 0), (0, 0, 0), 20.0, state) for i in range(int(T / dt))]
 
 
-@pytest.mark.parametrize("game", sorted(FAKE_GAMES))
-def test_each_fake_game_brakes_turns_and_survives_garbage(game):
-    """End to end through each game's own format, in one live UDP run: 2 s of braking lowers the
-    nose, then a left turn lowers the right side (ISO conventions survive the encoding), while a
-    malformed datagram every 25 packets is counted and the run goes on."""
+def _check_brake_then_turn(game, rep, min_accepted=250, min_rejected=8):
+    """The checks of one brake-then-turn run; a list of what failed (empty: all good)."""
+    s = rep.summary
+    bad = []
+    if s.telemetry["accepted"] <= min_accepted:
+        bad.append(f"{game}: accepted {s.telemetry}")
+    if sum(s.telemetry["rejected"].values()) < min_rejected:
+        bad.append(f"{game}: garbage not counted {s.telemetry}")
+    if s.limit_violations or s.rate_violations:
+        bad.append(f"{game}: violations {s.limit_violations} {s.rate_violations}")
+    braking = (rep.t > 1.4) & (rep.t < 1.9)
+    roll_b, pitch_b = rep.target[braking, 1].mean(), rep.target[braking, 2].mean()
+    roll = rep.target[-30:, 1].mean()
+    if not (pitch_b > math.radians(3) and abs(roll_b) < math.radians(1)):  # braking: + pitch (nose down)
+        bad.append(f"{game}: braking roll {roll_b:.4f} pitch {pitch_b:.4f}")
+    if not roll > math.radians(3):  # left turn: + roll (right side down)
+        bad.append(f"{game}: left turn roll {roll:.4f}")
+    return bad
+
+
+def run_concurrently(runs):
+    """Run ``{name: callable -> RunReport}`` on threads at once (the runs mostly sleep between ticks,
+    so side by side they take the time of one); the reports by name (an exception: re-raised)."""
+    import threading
+
+    out, errors = {}, {}
+
+    def work(name, fn):
+        try:
+            out[name] = fn()
+        except BaseException as e:  # reported below with the game's name
+            errors[name] = e
+
+    threads = [threading.Thread(target=work, args=kv) for kv in runs.items()]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        name, e = next(iter(errors.items()))
+        raise AssertionError(f"{name}: {e!r}") from e
+    return out
+
+
+def test_each_fake_game_brakes_turns_and_survives_garbage():
+    """End to end through each game's own format, one live UDP run per game (all at once): 2 s of
+    braking lowers the nose, then a left turn lowers the right side (ISO conventions survive the
+    encoding), while a malformed datagram every 25 packets is counted and the run goes on."""
     brake = _constant((-7.0, 0.0, 0.0), T=2.0)
     turn = [
         TelemetrySample(2.0 + s.t, (0.0, 7.0, 0.0), (0, 0, 0), (0, 0, 0), 20.0) for s in _constant((0, 0, 0), T=2.5)
     ]
-    sender = FakeUdpSender(game, "127.0.0.1", _free_udp_port(), rate=100, samples=brake + turn, garbage_every=25)
-    rep = _udp_run(sender.url, sender, duration=4.0)
-    s = rep.summary
-    assert s.telemetry["accepted"] > 250, s.telemetry
-    assert sum(s.telemetry["rejected"].values()) >= 8  # the garbage, counted; the run went on
-    assert s.limit_violations == s.rate_violations == 0
-    braking = (rep.t > 1.4) & (rep.t < 1.9)
-    roll_b, pitch_b = rep.target[braking, 1].mean(), rep.target[braking, 2].mean()
-    roll, pitch = rep.target[-30:, 1].mean(), rep.target[-30:, 2].mean()
-    assert pitch_b > math.radians(3) and abs(roll_b) < math.radians(1), (game, "braking", roll_b, pitch_b)  # + pitch
-    assert roll > math.radians(3), (game, "left turn", roll, pitch)  # + roll: right side down
+
+    def run(game):
+        sender = FakeUdpSender(game, "127.0.0.1", _free_udp_port(), rate=100, samples=brake + turn, garbage_every=25)
+        return lambda: _udp_run(sender.url, sender, duration=4.0)
+
+    reports = run_concurrently({g: run(g) for g in sorted(FAKE_GAMES)})
+    bad = [msg for g, rep in reports.items() for msg in _check_brake_then_turn(g, rep)]
+    assert not bad, bad
+    assert set(reports) == set(FAKE_GAMES)
 
 
 def test_paused_state_stops_motion_over_generic_udp():

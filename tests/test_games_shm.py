@@ -201,18 +201,26 @@ def test_shared_memory_sources_say_windows_only_without_dir(scheme):
         open_source(f"{scheme}://?colour=red")
 
 
-@pytest.mark.parametrize("game", ["acc-shm", "rf2-shm", "r3e-shm", "iracing"])
-def test_braking_and_left_turn_through_each_shared_memory_fake(game, tmp_path):
-    """The fake writes the game's layout into memory-mapped files at its rate while a live run reads
-    them: braking lowers the nose, then a left turn lowers the right side."""
+def test_braking_and_left_turn_through_each_shared_memory_fake(tmp_path):
+    """The fakes write each game's layout into memory-mapped files at its rate while live runs read
+    them (all four at once): braking lowers the nose, then a left turn lowers the right side."""
+    from test_games_controllers import _check_brake_then_turn, run_concurrently
+
     brake = [TelemetrySample(i * 0.01, (-7.0, 0, 0), speed=20.0) for i in range(200)]
     turn = [TelemetrySample(2.0 + i * 0.01, (0, 7.0, 0), speed=20.0) for i in range(300)]
-    with FakeSharedMemoryGame(game, tmp_path, samples=brake + turn) as fake:
-        rep = Pipeline(open_source(fake.url), rate=100).run_realtime(duration=4.0)
-    braking = (rep.t > 1.4) & (rep.t < 1.9)
-    assert rep.target[braking, 2].mean() > math.radians(3), (game, rep.target[braking, 1:3].mean(0))
-    assert rep.target[-30:, 1].mean() > math.radians(3), (game, rep.target[-30:, 1:3].mean(0))
-    assert rep.summary.telemetry["rejected"] == {} and rep.summary.limit_violations == 0
+
+    def run(game):
+        def go():
+            with FakeSharedMemoryGame(game, tmp_path / game, samples=brake + turn) as fake:
+                return Pipeline(open_source(fake.url), rate=100).run_realtime(duration=4.0)
+
+        return go
+
+    games = ["acc-shm", "rf2-shm", "r3e-shm", "iracing"]
+    reports = run_concurrently({g: run(g) for g in games})
+    bad = [m for g, rep in reports.items() for m in _check_brake_then_turn(g, rep, min_accepted=150, min_rejected=0)]
+    assert not bad, bad
+    assert all(rep.summary.telemetry["rejected"] == {} for rep in reports.values())
 
 
 def test_fake_game_ibt_writes_a_file_the_source_replays(tmp_path):
