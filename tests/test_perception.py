@@ -175,3 +175,7 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
             [*cmd[:-2], "--out", str(tmp_path / "x.toml"), *bad], capture_output=True, text=True, timeout=120
         )
         assert b.returncode != 0 and match in b.stderr and "Traceback" not in b.stderr
+    unwritable = subprocess.run(
+        [*cmd[:-2], "--out", str(tmp_path / "no" / "such" / "x.toml")], capture_output=True, text=True, timeout=120
+    )
+    assert unwritable.returncode != 0 and "cannot write" in unwritable.stderr  # said at once, before the search

@@ -313,6 +313,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and out.is_dir():
         raise OutputError(f"{out}: is a directory; --out takes the profile file to write")
+    existed = out.exists()
+    try:  # can it be written? (checked before the search, which takes minutes)
+        with open(out, "a"):
+            pass
+    except OSError as e:
+        raise OutputError(f"cannot write {out}: {e.strerror or e}") from None
+    if not existed:
+        out.unlink()
     bar = None
     if sys.stderr.isatty():
         from tqdm import tqdm
