@@ -6,7 +6,7 @@ import time
 import numpy as np
 
 from p3dof.cueing import load_profile
-from p3dof.perception import assess
+from p3dof.perception import assess_report
 from p3dof.pipeline import Pipeline
 from p3dof.telemetry import open_source
 
@@ -17,7 +17,7 @@ def main() -> None:
         t0 = time.perf_counter()
         rep = pipe.run_offline(progress=False)
         wall = time.perf_counter() - t0
-        q = assess(rep.t, rep.telemetry, rep.actual, rep.target, pipe.platform, rep.active)
+        q = assess_report(rep, pipe.platform)
         lat = f"tick p50 {rep.summary.latency_ms_p50:.3f} ms, p99 {rep.summary.latency_ms_p99:.3f} ms"
         line = f"{name:<10} score {q.score:+.3f}  {lat}  ({len(rep.t)} ticks in {wall:.1f} s)"
         if hasattr(pipe.cueing, "timing"):

@@ -21,7 +21,7 @@ import math
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -29,6 +29,10 @@ from numpy.typing import ArrayLike
 from .exceptions import InvalidInputError
 from .telemetry.sample import TelemetrySample
 from .values import Target
+
+if TYPE_CHECKING:  # imported at run time where used: both modules import this one
+    from .cueing_mpc import MpcSettings
+    from .effects import EffectsSettings
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -161,13 +165,13 @@ class PlatformSettings:
     motor_gain_k: float = 0.0
 
 
-def _effects_settings() -> Any:
+def _effects_settings() -> EffectsSettings:
     from .effects import EffectsSettings
 
     return EffectsSettings()
 
 
-def _mpc_settings() -> Any:
+def _mpc_settings() -> MpcSettings:
     from .cueing_mpc import MpcSettings
 
     return MpcSettings()
@@ -182,8 +186,8 @@ class Profile:
     tilt: TiltSettings = field(default_factory=TiltSettings)
     rotation: RotationSettings = field(default_factory=RotationSettings)
     platform: PlatformSettings = field(default_factory=PlatformSettings)
-    mpc: Any = field(default_factory=_mpc_settings)
-    effects: Any = field(default_factory=_effects_settings)
+    mpc: MpcSettings = field(default_factory=_mpc_settings)
+    effects: EffectsSettings = field(default_factory=_effects_settings)
     algorithm: str = "classical"
     """``"classical"`` (washout, the default) or ``"mpc"`` (:mod:`p3dof.cueing_mpc`)."""
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -213,7 +214,8 @@ class MpcCueing:
             max_iter=400,
         )
         self._x_warm: np.ndarray | None = None
-        self.stats: dict[str, Any] = {"solves": 0, "fallbacks": 0, "solve_ms": []}
+        # solve times of the last ~17 min at 100 Hz: bounded, a live run can last for hours
+        self.stats: dict[str, Any] = {"solves": 0, "fallbacks": 0, "solve_ms": deque(maxlen=100_000)}
 
     # ------------------------------------------------------------------ helpers
     def reset(self) -> None:
@@ -313,7 +315,7 @@ class MpcCueing:
 
     def timing(self) -> dict[str, float]:
         """Solve time median and p99 [ms], solves and fallbacks."""
-        t = np.array(self.stats["solve_ms"]) if self.stats["solve_ms"] else np.zeros(1)
+        t = np.fromiter(self.stats["solve_ms"], float) if self.stats["solve_ms"] else np.zeros(1)
         return {
             "solves": float(self.stats["solves"]),
             "fallbacks": float(self.stats["fallbacks"]),

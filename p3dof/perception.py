@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from .cueing import TransferFunction
+from .exceptions import P3dofError
 
 __all__ = [
     "CHANNELS",
@@ -49,6 +50,7 @@ __all__ = [
     "ChannelQuality",
     "CueingQuality",
     "assess",
+    "assess_report",
     "canal",
     "otolith",
     "perceived",
@@ -302,7 +304,7 @@ def assess(
     for i, m in enumerate(smooth(np.asarray(actual, float), SMOOTH_S, dt)):
         try:
             fk = platform.forward(m, previous=prev) if prev is not None else platform.forward(m)
-        except Exception:  # an assembly that does not close (never for a valid run): hold the last
+        except P3dofError:  # an assembly that does not close (never for a valid run): hold the last
             if i:
                 pos[i], rot[i] = pos[i - 1], rot[i - 1]
             continue
@@ -348,6 +350,21 @@ def assess(
     )
     q.extra = {"t": t, "car": car, "seat": seat}
     return q
+
+
+def assess_report(report: Any, platform: Any) -> CueingQuality:
+    """:func:`assess` of a :class:`~p3dof.pipeline.RunReport` (its arrays and soft-limit counters)."""
+    s = report.summary
+    return assess(
+        report.t,
+        report.telemetry,
+        report.actual,
+        report.target,
+        platform,
+        report.active,
+        s.soft_limit_ticks,
+        s.beyond_edge_ticks,
+    )
 
 
 def plot_perception(q: CueingQuality, path: str | Path, title: str = "") -> Path:

@@ -70,22 +70,13 @@ def _with(profile: Profile, values: dict[str, float]) -> Profile:
 def evaluate(samples: list[Any], profile: Profile, rig: Any, margin: float = 0.1) -> tuple[float, Any]:
     """(cost, quality report) of ``profile`` on ``samples`` with ``rig`` (offline, simulated motors)."""
     from .kinematics import Platform
-    from .perception import assess
+    from .perception import assess_report
     from .pipeline import Pipeline
     from .telemetry import ReplaySource
 
     pipe = Pipeline(ReplaySource(samples, "tune"), profile=profile, platform=Platform(rig.geometry), limits=rig.limits)
     rep = pipe.run_offline(progress=False)
-    q = assess(
-        rep.t,
-        rep.telemetry,
-        rep.actual,
-        rep.target,
-        pipe.platform,
-        rep.active,
-        rep.summary.soft_limit_ticks,
-        rep.summary.beyond_edge_ticks,
-    )
+    q = assess_report(rep, pipe.platform)
     over = sum(max(0.0, w["max"] - (1.0 - margin)) for w in q.workspace.values())
     beyond = q.beyond_edge_s / max(q.duration_s, 1e-9)
     cost = -q.score + 2.0 * beyond + 2.0 * over

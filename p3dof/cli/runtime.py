@@ -206,18 +206,9 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, titl
 
 def _quality(report: Any, pipe: Any, out: str | Path | None, summary: RunSummary) -> Any:
     """The cueing-quality report of a run (into the summary; ``perception.png`` with ``out``)."""
-    from ..perception import assess, plot_perception
+    from ..perception import assess_report, plot_perception
 
-    q = assess(
-        report.t,
-        report.telemetry,
-        report.actual,
-        report.target,
-        pipe.platform,
-        report.active,
-        summary.soft_limit_ticks,
-        summary.beyond_edge_ticks,
-    )
+    q = assess_report(report, pipe.platform)
     summary.perception = q.as_dict()
     if out is not None:
         summary.files.append(str(plot_perception(q, Path(out, "perception.png"))))
@@ -295,21 +286,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
         raise InvalidInputError(
             "--algorithm", args.algorithm, "only 'classical' can be tuned: the MPC cueing is not implemented yet"
         )
-    rec = args.recording
-    if "://" not in rec and rec != "sample":
-        rec = ("ibt://" if rec.lower().endswith(".ibt") else "file://") + rec
     from ..telemetry import ReplaySource
 
-    src = open_source(rec)
-    if not isinstance(src, ReplaySource):
-        raise InvalidInputError(
-            "RECORDING", args.recording, "must be a recording: a .csv / .csv.gz / .ibt file or sample"
-        )
+    src = open_source(_recording_url(args.recording))
+    assert isinstance(src, ReplaySource)  # sample, file:// and ibt:// are replays
     samples = list(src.samples)
     if args.duration:
         samples = [s for s in samples if s.t - samples[0].t <= args.duration]
     rig = rig_from_args(args)
-    start = load_profile(args.profile if args.profile else rig.profile_for(rec))
+    start = load_profile(args.profile if args.profile else rig.profile_for(src.url))
     out = Path(args.out)
     if out.exists() and out.is_dir():
         raise OutputError(f"{out}: is a directory; --out takes the profile file to write")
@@ -366,18 +351,24 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_assess(args: argparse.Namespace) -> int:
     """A recording through the cueing, IK and motor model, offline, with the cueing-quality report."""
-    rec = args.recording
-    if "://" not in rec and rec != "sample":
-        rec = ("ibt://" if rec.lower().endswith(".ibt") else "file://") + rec
-    from ..telemetry import SOURCES, scheme_of
+    return _run_pipeline(args, _recording_url(args.recording), offline=True, title="p3dof assess summary")
 
-    if scheme_of(rec) not in ("sample", "file", "ibt"):
-        raise InvalidInputError(
-            "RECORDING", args.recording, "must be a recording: a .csv / .csv.gz / .ibt file or sample"
-        )
-    if scheme_of(rec) not in SOURCES.names():
-        raise InvalidInputError("RECORDING", args.recording, "unknown recording type")
-    return _run_pipeline(args, rec, offline=True, title="p3dof assess summary")
+
+def _recording_url(text: str) -> str:
+    """The source URL of a RECORDING argument: ``sample``, ``file://`` / ``ibt://`` URLs, or a path
+    (``.ibt``: an iRacing file, else a CSV recording).
+
+    Raises:
+        InvalidInputError: A live source's URL.
+    """
+    from ..telemetry import scheme_of
+
+    url = text
+    if "://" not in text and text != "sample":
+        url = ("ibt://" if text.lower().endswith(".ibt") else "file://") + text
+    if scheme_of(url) not in ("sample", "file", "ibt"):
+        raise InvalidInputError("RECORDING", text, "must be a recording: a .csv / .csv.gz / .ibt file or sample")
+    return url
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -476,9 +467,9 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
     """Stream the bundled session in a game's UDP format (``ac``: the fake AC server)."""
     from ..telemetry.fake import FAKE_GAMES, FakeUdpSender
 
-    args.rate_given, args.rate = args.rate, args.rate or 100.0
     if args.game == "ac":
         args.port = 9996 if args.port is None else args.port
+        args.rate = args.rate or 100.0
         return cmd_fake_ac(args)
     if args.layout is not None and args.game != "generic-udp":
         raise InvalidInputError("--layout", args.layout, "only for generic-udp")
@@ -502,7 +493,7 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         import tempfile
 
         directory = args.dir or os.path.join(tempfile.gettempdir(), f"p3dof-fake-{args.game}")
-        fake = FakeSharedMemoryGame(args.game, directory, rate=args.rate_given)
+        fake = FakeSharedMemoryGame(args.game, directory, rate=args.rate)  # None: the game's own rate
         print(
             f"fake {args.game} shared memory: the bundled session at {fake.rate:g} Hz into {directory}; read it with:"
         )
@@ -510,9 +501,10 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         return _serve(fake, args.duration, lambda: say(f"wrote {fake.sent} updates"))
     if args.dir is not None:
         raise InvalidInputError("--dir", args.dir, f"only for the shared-memory games ({', '.join(SHM_GAMES)}) and ibt")
-    sender = FakeUdpSender(args.game, args.host, args.port, rate=args.rate, layout=args.layout)
+    rate = args.rate or 100.0
+    sender = FakeUdpSender(args.game, args.host, args.port, rate=rate, layout=args.layout)
     print(
-        f"fake {FAKE_GAMES[args.game].what}: the bundled session at {args.rate:g} Hz to UDP "
+        f"fake {FAKE_GAMES[args.game].what}: the bundled session at {rate:g} Hz to UDP "
         f"{sender.host}:{sender.port}; receive it with:",
         flush=True,
     )

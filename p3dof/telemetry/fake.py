@@ -75,6 +75,7 @@ class _WorldCar:
         self.v = np.zeros(3)
         self.p = np.zeros(3)
         self.t: float | None = None
+        self._clock: float | None = None
 
     def step(self, s: TelemetrySample) -> None:
         np = self.np
@@ -89,6 +90,13 @@ class _WorldCar:
             self.v = self.v + self.R @ np.asarray(s.accel, float) * dt
             self.p = self.p + self.v * dt
         self.t = s.t
+
+    def sim_clock(self, s: TelemetrySample) -> float:
+        """The simulator's clock: the sample time while driving, stopped while paused (the flight
+        sims' decoders read a stopped clock as a pause)."""
+        if s.state == GameState.DRIVING or self._clock is None:
+            self._clock = s.t
+        return self._clock
 
     def ego(self, x: object) -> tuple[float, float, float]:
         """A physical (east, north, up) vector in the EGO games' world (X east, Y up, Z north)."""
@@ -152,9 +160,7 @@ class _XPlane(_WorldCar):
         self.step(s)
         psi, theta, phi, (vn, ve, vd) = self.aviation()
         wx, wy, wz = s.angular_velocity
-        t = s.t if s.state == GameState.DRIVING else getattr(self, "t_paused", s.t)  # paused: the clock stops
-        if s.state == GameState.DRIVING:
-            self.t_paused = s.t
+        t = self.sim_clock(s)
         return encode_xplane(
             {
                 1: (0.0, t, t),
@@ -180,9 +186,7 @@ class _Dcs(_WorldCar):
         psi, theta, phi, _v = self.aviation()
         lat = self.LAT0 + math.degrees(float(self.p[1]) / EARTH_RADIUS)
         lon = self.LON0 + math.degrees(float(self.p[0]) / (EARTH_RADIUS * math.cos(math.radians(lat))))
-        t = s.t if s.state == GameState.DRIVING else getattr(self, "t_paused", s.t)
-        if s.state == GameState.DRIVING:
-            self.t_paused = s.t
+        t = self.sim_clock(s)
         return encode_dcs(t, lat, lon, self.ALT0 + float(self.p[2]), psi, theta, phi, s.speed)
 
 
@@ -210,30 +214,32 @@ class _PCars2:
 
 @dataclass(frozen=True)
 class FakeGame:
-    """One fake: the source URL scheme it feeds, its default port and its encoder."""
+    """One fake: the source URL scheme it feeds, its default port and ``encoder``, which makes a
+    fresh encoder (sample -> datagram(s)) for each sender (the world-frame games keep state)."""
 
     name: str
     scheme: str
     port: int
-    encode: Callable[[TelemetrySample], bytes | list[bytes]]
+    encoder: Callable[[], Callable[[TelemetrySample], bytes | list[bytes]]]
     what: str
 
 
 DEFAULT_GENERIC = "fields=t,ax,ay,az,wx,wy,wz,roll,pitch,yaw,speed,state"
+_DEFAULT_LAYOUT = parse_layout(DEFAULT_GENERIC)  # parsed once
 
 FAKE_GAMES: dict[str, FakeGame] = {
-    "forza": FakeGame("forza", "forza", 5300, _forza, "Forza Data Out (Sled, 232 B)"),
-    "outsim": FakeGame("outsim", "outsim", 4123, _outsim, "LFS / BeamNG OutSim (64 B)"),
-    "f1": FakeGame("f1", "f1", 20777, lambda s: b"", "EA F1 24 motion packets (1349 B)"),
-    "pcars2": FakeGame("pcars2", "pcars2", 5606, lambda s: b"", "Project CARS 2 / AMS2 telemetry (538 B) + game state"),
-    "codemasters": FakeGame("codemasters", "codemasters", 20777, lambda s: b"", "DiRT extradata=3 (264 B)"),
-    "xplane": FakeGame("xplane", "xplane", 49000, lambda s: b"", "X-Plane DATA rows 1, 3, 16, 17, 21"),
-    "dcs": FakeGame("dcs", "dcs", 7788, lambda s: b"", "DCS World p3dof_export.lua datagrams"),
+    "forza": FakeGame("forza", "forza", 5300, lambda: _forza, "Forza Data Out (Sled, 232 B)"),
+    "outsim": FakeGame("outsim", "outsim", 4123, lambda: _outsim, "LFS / BeamNG OutSim (64 B)"),
+    "f1": FakeGame("f1", "f1", 20777, _F1Car, "EA F1 24 motion packets (1349 B)"),
+    "pcars2": FakeGame("pcars2", "pcars2", 5606, _PCars2, "Project CARS 2 / AMS2 telemetry (538 B) + game state"),
+    "codemasters": FakeGame("codemasters", "codemasters", 20777, _CodemastersCar, "DiRT extradata=3 (264 B)"),
+    "xplane": FakeGame("xplane", "xplane", 49000, _XPlane, "X-Plane DATA rows 1, 3, 16, 17, 21"),
+    "dcs": FakeGame("dcs", "dcs", 7788, _Dcs, "DCS World p3dof_export.lua datagrams"),
     "generic-udp": FakeGame(
         "generic-udp",
         "generic-udp",
         4444,
-        functools.partial(encode_generic, parse_layout(DEFAULT_GENERIC)),  # parsed once
+        lambda: functools.partial(encode_generic, _DEFAULT_LAYOUT),
         "generic UDP text",
     ),
 }
@@ -265,17 +271,12 @@ class FakeUdpSender(FakeUdpGame):
             raise InvalidInputError("rate", rate, "must be in [1, 2000] Hz")
         self.game = FAKE_GAMES[game]
         self.layout = layout
-        encode = self.game.encode
         if game == "generic-udp" and layout is not None:
-            lay = parse_layout(layout)
-
-            def encode(s: TelemetrySample) -> bytes:
-                return encode_generic(lay, s)
-
-        stateful = {"f1": _F1Car, "pcars2": _PCars2, "codemasters": _CodemastersCar, "xplane": _XPlane, "dcs": _Dcs}
-        if game in stateful:
-            encode = stateful[game]()  # these keep state between packets: one per sender
-        self._encode = encode
+            self._encode: Callable[[TelemetrySample], bytes | list[bytes]] = functools.partial(
+                encode_generic, parse_layout(layout)
+            )
+        else:
+            self._encode = self.game.encoder()  # one per sender: the world-frame games keep state
         self.host = host
         self.port = self.game.port if port is None else port
         self.rate = rate

@@ -18,17 +18,10 @@ from typing import Any
 from ..exceptions import InvalidInputError, OutputError
 from .fake_ac import FakeUdpGame
 from .replay import SAMPLE_PATH, read_recording
-from .sample import G, GameState, TelemetrySample
+from .sample import G, GameState, TelemetrySample, xleft_yup_zback_from_iso
 from .shm import mapping_file
 
 __all__ = ["SHM_GAMES", "FakeSharedMemoryGame"]
-
-
-def _iso_to_left_handed(s: TelemetrySample) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """(accel, angular velocity) in the x left, y up, z back frame (rF2, pCARS2, R3E)."""
-    ax, ay, az = s.accel
-    wx, wy, wz = s.angular_velocity
-    return (ay, az, -ax), (-wy, -wz, wx)
 
 
 class _Writer:
@@ -78,7 +71,7 @@ class _RF2(_Writer):
 
         if s.state != GameState.DRIVING:
             return  # rF2 stops updating while paused
-        acc, w = _iso_to_left_handed(s)
+        acc, w = xleft_yup_zback_from_iso(s.accel, s.angular_velocity)
         page = encode_rf2_page(
             [
                 {"id": 3, "et": 0.0, "rpm": 0.0},  # a car not simulated here: skipped by the source
@@ -97,7 +90,7 @@ class _R3E(_Writer):
     def write(self, s: TelemetrySample) -> None:
         from .raceroom import encode_r3e_page
 
-        acc, w = _iso_to_left_handed(s)
+        acc, w = xleft_yup_zback_from_iso(s.accel, s.angular_velocity)
         page = encode_r3e_page(
             s.t,
             acc,

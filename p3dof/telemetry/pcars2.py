@@ -32,7 +32,14 @@ import struct
 import time
 
 from .base import UdpListener
-from .sample import GameState, TelemetryError, TelemetrySample, require_finite
+from .sample import (
+    GameState,
+    TelemetryError,
+    TelemetrySample,
+    iso_from_xleft_yup_zback,
+    require_finite,
+    xleft_yup_zback_from_iso,
+)
 
 __all__ = [
     "GAME_STATES",
@@ -83,11 +90,13 @@ def decode_pcars2_telemetry(data: bytes, t: float, state: GameState = GameState.
     ox, oy, oz = v[0:3]
     wx, wy, wz = v[9:12]
     ax, ay, az = v[12:15]
+    accel, rates = iso_from_xleft_yup_zback((ax, ay, az), (wx, wy, wz))
+    _, orientation = iso_from_xleft_yup_zback((0.0, 0.0, 0.0), (ox, oy, oz))  # angles as the rates
     return TelemetrySample(
         t=t,
-        accel=(-az, ax, ay),
-        angular_velocity=(wz, -wx, -wy),
-        orientation=(oz, -ox, -oy),
+        accel=accel,
+        angular_velocity=rates,
+        orientation=orientation,
         speed=abs(speed),
         state=state,
         rpm=float(rpm),
@@ -154,7 +163,6 @@ def encode_pcars2_state(game_state: int, packet: int = 0, session_state: int = 5
 
 def iso_to_pcars2(s: TelemetrySample) -> tuple[tuple[float, float, float], ...]:
     """The game's local (accel, angular velocity, orientation) of an ISO sample (the decoder's inverse)."""
-    ax, ay, az = s.accel
-    wx, wy, wz = s.angular_velocity
-    roll, pitch, yaw = s.orientation
-    return (ay, az, -ax), (-wy, -wz, wx), (-pitch, -yaw, roll)
+    acc, w = xleft_yup_zback_from_iso(s.accel, s.angular_velocity)
+    _, ori = xleft_yup_zback_from_iso((0.0, 0.0, 0.0), s.orientation)
+    return acc, w, ori

@@ -24,7 +24,7 @@ import math
 import struct
 from typing import Any
 
-from .sample import GameState, TelemetryError, TelemetrySample
+from .sample import GameState, TelemetryError, TelemetrySample, iso_from_xleft_yup_zback
 from .shm import SharedMemorySource
 
 __all__ = ["R3E_NAME", "R3ESharedMemorySource", "decode_r3e", "encode_r3e_page"]
@@ -51,10 +51,11 @@ def decode_r3e(page: bytes) -> TelemetrySample:
     if not all(math.isfinite(x) for x in (t, *v, ax, ay, az, wx, wy, wz)):
         raise TelemetryError("nonfinite", "R3E: non-finite field")
     state = GameState.MENU if menus == 1 else GameState.PAUSED if paused == 1 or replay == 1 else GameState.DRIVING
+    accel, rates = iso_from_xleft_yup_zback((ax, ay, az), (wx, wy, wz))
     return TelemetrySample(
         t=t,
-        accel=(-az, ax, ay),
-        angular_velocity=(wz, -wx, -wy),
+        accel=accel,
+        angular_velocity=rates,
         speed=math.sqrt(sum(x * x for x in v)),
         state=state,
     )

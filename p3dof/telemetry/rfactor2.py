@@ -31,7 +31,7 @@ import struct
 from typing import Any
 
 from ..exceptions import InvalidInputError
-from .sample import GameState, TelemetryError, TelemetrySample
+from .sample import GameState, TelemetryError, TelemetrySample, iso_from_xleft_yup_zback
 from .shm import SharedMemorySource, shm_settings
 
 __all__ = ["RF2_TELEMETRY", "VEHICLE_SIZE", "RF2SharedMemorySource", "decode_rf2_vehicle", "encode_rf2_page"]
@@ -53,10 +53,11 @@ def decode_rf2_vehicle(rec: bytes) -> TelemetrySample:
         raise TelemetryError("nonfinite", "rF2 telemetry: non-finite field")
     (gear,) = struct.unpack_from("<i", rec, _GEAR)
     (rpm,) = struct.unpack_from("<d", rec, _RPM)
+    accel, rates = iso_from_xleft_yup_zback((ax, ay, az), (wx, wy, wz))
     return TelemetrySample(
         t=et,
-        accel=(-az, ax, ay),
-        angular_velocity=(wz, -wx, -wy),
+        accel=accel,
+        angular_velocity=rates,
         speed=math.sqrt(lvx * lvx + lvy * lvy + lvz * lvz),
         state=GameState.DRIVING,
         rpm=rpm if math.isfinite(rpm) and 0 <= rpm <= 30000 else None,

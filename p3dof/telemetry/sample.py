@@ -17,8 +17,10 @@ __all__ = [
     "GameState",
     "TelemetryError",
     "TelemetrySample",
+    "iso_from_xleft_yup_zback",
     "require_finite",
     "validate",
+    "xleft_yup_zback_from_iso",
 ]
 
 G = 9.80665
@@ -105,6 +107,21 @@ velocity [rad/s], orientation [rad] (unwrapped headings allowed), speed [m/s]. A
 them is rejected as ``out_of_range``."""
 
 _NAMES = ("t", "ax", "ay", "az", "wx", "wy", "wz", "roll", "pitch", "yaw", "speed")
+
+
+Vec3 = tuple[float, float, float]
+
+
+def iso_from_xleft_yup_zback(vector: Vec3, axial: Vec3) -> tuple[Vec3, Vec3]:
+    """A (vector, axial vector) pair — say an acceleration and an angular velocity — from the
+    left-handed car frame x left, y up, z back (rFactor 2, Project CARS 2 / AMS2, RaceRoom) to ISO
+    (forward, left, up): vectors (-z, x, y); axial vectors, which the mirror flips, (z, -x, -y)."""
+    return (-vector[2], vector[0], vector[1]), (axial[2], -axial[0], -axial[1])
+
+
+def xleft_yup_zback_from_iso(vector: Vec3, axial: Vec3) -> tuple[Vec3, Vec3]:
+    """The inverse of :func:`iso_from_xleft_yup_zback` (the fakes write the games' frames with it)."""
+    return (vector[1], vector[2], -vector[0]), (-axial[1], -axial[2], axial[0])
 
 
 def require_finite(what: str, values: tuple[float, ...] | list[float]) -> None:
