@@ -21,7 +21,7 @@ import numpy as np
 
 from .exceptions import InvalidInputError
 
-__all__ = ["Actuator", "Actuators"]
+__all__ = ["Actuator", "Actuators", "MotorSpec"]
 
 MICROSTEPS = (1, 2, 4, 8, 16, 32, 64, 128)
 
@@ -161,3 +161,74 @@ class Actuators:
         o = np.asarray(offsets, float).reshape(-1)
         a, b, c = (m.with_(zero_offset=float(x)) for m, x in zip(self.motors, o))
         return Actuators((a, b, c))
+
+
+def _generic_pullout(holding: float, rpm: tuple[float, ...], corner_rpm: float = 200.0) -> tuple[float, ...]:
+    """A generic hybrid-stepper pull-out curve: 85 % of the holding torque at standstill, falling as
+    1 / sqrt(1 + (n / corner)^2) when the winding current can no longer follow (an assumption in
+    the shape of typical NEMA 34 curves at 48 V, not a datasheet measurement)."""
+    return tuple(round(0.85 * holding / math.sqrt(1.0 + (n / corner_rpm) ** 2), 3) for n in rpm)
+
+
+_CURVE_RPM = (0.0, 60.0, 120.0, 240.0, 360.0, 480.0, 600.0, 900.0)
+
+
+@dataclass(frozen=True)
+class MotorSpec:
+    """What a motor can give at its shaft: the figures the torque report (``p3dof size``) uses.
+
+    The default is the paper's 34HS59-5004D (NEMA 34, 1.8 deg, 5.0 A/phase): **holding torque
+    12 N m** (StepperOnline's listing; other listings say 12-13 N m, ``docs/sizing.md``). No
+    pull-out curve is in our references, so the default curve is a generic shape scaled to that
+    holding torque (:func:`_generic_pullout`); put your driver and supply's datasheet curve in the
+    rig file's ``[motor]`` table. ``rotor_inertia`` 4.0e-4 kg m^2 is the listing's 4000 g cm^2.
+
+    Attributes:
+        name: Free text.
+        holding_torque: [N m] at standstill, rated current.
+        curve_rpm, curve_torque: The pull-out curve, motor shaft speed [rev/min] -> torque [N m];
+            beyond the last point the motor is taken to give nothing (stall).
+        rotor_inertia: [kg m^2] (accelerated with the crank, through the gear).
+        gearbox_efficiency: Share of the motor torque reaching the crank through a gear (0..1;
+            used only when ``gear_ratio`` is not 1).
+        max_step_rate: Microsteps per second one motor channel can be given [1/s] (AccelStepper on
+            a 16 MHz UNO: about 4000 steps/s in total, so ~1333 per motor).
+
+    Raises:
+        InvalidInputError: A value out of range, or a curve that is not increasing in speed.
+    """
+
+    name: str = "34HS59-5004D"
+    holding_torque: float = 12.0
+    curve_rpm: tuple[float, ...] = _CURVE_RPM
+    curve_torque: tuple[float, ...] = _generic_pullout(12.0, _CURVE_RPM)
+    rotor_inertia: float = 4.0e-4
+    gearbox_efficiency: float = 0.9
+    max_step_rate: float = 4000.0 / 3.0
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (
+            ("holding_torque", 1e-3, 1e4),
+            ("rotor_inertia", 0.0, 10.0),
+            ("gearbox_efficiency", 0.05, 1.0),
+            ("max_step_rate", 1.0, 1e7),
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v <= hi):
+                raise InvalidInputError(name, v, f"must be a number in [{lo:g}, {hi:g}]")
+        n, t = np.asarray(self.curve_rpm, float), np.asarray(self.curve_torque, float)
+        if n.ndim != 1 or n.shape != t.shape or len(n) < 2:
+            raise InvalidInputError("curve", (self.curve_rpm, self.curve_torque), "needs 2+ (rpm, torque) pairs")
+        if not (np.isfinite(n).all() and np.isfinite(t).all()) or np.any(np.diff(n) <= 0) or n[0] < 0:
+            raise InvalidInputError("curve_rpm", self.curve_rpm, "must be finite, >= 0 and increasing")
+        if np.any(t < 0) or t.max() > 10 * self.holding_torque:
+            raise InvalidInputError("curve_torque", self.curve_torque, "must be >= 0 and near the holding torque")
+
+    def pullout(self, rpm: Any) -> np.ndarray:
+        """Pull-out torque [N m] at motor shaft speeds [rev/min] (sign ignored; 0 beyond the curve)."""
+        return np.asarray(np.interp(np.abs(np.asarray(rpm, float)), self.curve_rpm, self.curve_torque, right=0.0))
+
+    def incremental_torque(self, microsteps: int) -> float:
+        """Torque [N m] that moves the rotor one microstep from rest: T_hold sin(pi / (2 m)) (the
+        usual sine model of a hybrid stepper's torque against rotor angle)."""
+        return self.holding_torque * math.sin(math.pi / (2 * microsteps))

@@ -130,7 +130,7 @@ class RateLimiter:
 # ============================================================================= profile
 @dataclass
 class HeaveSettings:
-    gain: float = 1.0
+    gain: float = 0.3
     invert: bool = False
     hp_omega_radps: float = 2.5
     hp_zeta: float = 1.0
@@ -389,7 +389,7 @@ def save_profile(
     from the bundled profile's text (its comments explain every key). With ``table`` (e.g.
     ``("cueing", "profile")``) the profile is the inline table at that path of the file — a rig
     file's ``[cueing.profile]`` — and the whole file must still load as a rig file. The result is read
-    back before it replaces the file.
+    back before it replaces the file. (A new MPC profile starts from the bundled MPC profile's text.)
 
     Raises:
         InvalidInputError: The file cannot be read or written, is not TOML, or a folded gain leaves
@@ -409,7 +409,8 @@ def save_profile(
     if table and not p.exists():
         raise InvalidInputError("profile", str(p), "the rig file to update does not exist")
     try:
-        text = p.read_text() if p.exists() else DEFAULT_PROFILE_PATH.read_text()
+        start = MPC_PROFILE_PATH if out.algorithm == "mpc" else DEFAULT_PROFILE_PATH
+        text = p.read_text() if p.exists() else start.read_text()
         doc = tomlkit.parse(text)
     except OSError as e:
         raise InvalidInputError("profile", str(p), f"cannot read it: {e.strerror or e}") from None

@@ -46,13 +46,13 @@ __all__ = ["MpcCueing", "MpcSettings", "create_cueing"]
 class MpcSettings:
     horizon_steps: float = 12
     step_s: float = 0.08
-    weight_force: float = 1.0
-    weight_rate: float = 2.0
-    weight_return: float = 0.4
-    weight_effort: float = 0.02
+    weight_force: float = 0.05
+    weight_rate: float = 50.0
+    weight_return: float = 10.0
+    weight_effort: float = 1.0
     margin: float = 0.1
-    rate_limit_deg_s: float = 12.0
-    heave_accel_mps2: float = 3.0
+    rate_limit_deg_s: float = 25.0
+    heave_accel_mps2: float = 1.0
 
 
 MPC_RANGES = {

@@ -92,6 +92,8 @@ class LinkMaterials:
     seat_mass: float = 15.0
     driver_mass: float = 80.0
     base_mass: float = 40.0
+    payload_com_height: float = 0.30
+    """Height of the seat + driver centre of mass above the seat pan [m]."""
 
 
 def _fmt(v: float) -> str:
@@ -333,8 +335,8 @@ def generate_urdf(
     _joint(robot, "plate_center_joint", "fixed", "plate", "plate_center")
     seat = ET.SubElement(robot, "link", name="seat")
     payload = mat.seat_mass + mat.driver_mass
-    # seat + driver: centre of mass about 0.30 m above the seat pan
-    _inertial(seat, payload, (0, 0, 0.30), _box_inertia(payload, 0.5, 0.5, 0.9))
+    # seat + driver: centre of mass payload_com_height (0.30 m) above the seat pan
+    _inertial(seat, payload, (0, 0, mat.payload_com_height), _box_inertia(payload, 0.5, 0.5, 0.9))
     _shape(seat, "box", {"size": (0.45, 0.45, 0.06)}, xyz=(0, 0, 0.03), material="seat")
     _shape(seat, "box", {"size": (0.06, 0.45, 0.55)}, xyz=(-0.21, 0, 0.30), rpy=(0, -0.2, 0), material="seat")
     _joint(robot, "seat_joint", "fixed", "plate", "seat", xyz=(0, 0, seat_height))

@@ -4,7 +4,10 @@ Each effect has an on/off switch and a gain in the profile's ``[effects]`` table
 default: the output is then exactly the cueing's). They add small heave / pitch offsets to the
 cueing target *before* the soft limit, so the workspace limit and the motor limits still hold.
 Everything is band-limited to what the motors can render (``max_hz``, 15 Hz by default: above it a
-stepper seat only buzzes or aliases): a vibration whose frequency goes beyond it fades out instead.
+stepper seat only buzzes or aliases): a vibration whose frequency goes beyond it fades out instead,
+and the broadband ones (road texture, impacts) pass a 2nd-order Butterworth low-pass at ``max_hz``.
+(So at the default ``engine_order`` 0.5 the engine renders up to 1800 rpm only: idle and launches;
+at racing revs its vibration is far above what a 100 Hz stepper seat can play.)
 
 * road: the vertical acceleration high-passed above ``road_hp_hz`` (or, when the game sends them,
   the mean suspension travel high-passed), as heave: ``road_gain`` mm per m/s^2 (per cm of travel);
@@ -79,11 +82,14 @@ class Effects:
         w = 2 * math.pi * settings.road_hp_hz
         self._hp_acc = TransferFunction([1.0, 0.0, 0.0], [1.0, math.sqrt(2) * w, w * w])  # 2nd-order high-pass
         self._hp_susp = TransferFunction([1.0, 0.0, 0.0], [1.0, math.sqrt(2) * w, w * w])
+        wc = 2 * math.pi * settings.max_hz
+        self._lp = TransferFunction([wc * wc], [1.0, math.sqrt(2) * wc, wc * wc])  # band limit (broadband)
         self.reset()
 
     def reset(self) -> None:
         self._hp_acc.reset()
         self._hp_susp.reset()
+        self._lp.reset()
         self._phase_engine = 0.0
         self._phase_kerb = 0.0
         self._gear: int | None = None
@@ -99,13 +105,13 @@ class Effects:
 
     def update(self, smp: TelemetrySample, dt: float) -> tuple[float, float, float]:
         s = self.s
-        heave = pitch = 0.0
+        heave = pitch = broad = 0.0
         if s.road:
             if smp.suspension is not None:
                 travel = sum(smp.suspension) / 4.0
-                heave += s.road_gain * 0.1 * self._hp_susp(travel, dt)  # 1 mm per cm of travel at gain 1
+                broad += s.road_gain * 0.1 * self._hp_susp(travel, dt)  # 1 mm per cm of travel at gain 1
             else:
-                heave += s.road_gain * 1e-3 * self._hp_acc(smp.accel[2], dt)
+                broad += s.road_gain * 1e-3 * self._hp_acc(smp.accel[2], dt)
             if smp.surface == 1:
                 self._phase_kerb = (self._phase_kerb + 2 * math.pi * s.kerb_hz * dt) % (2 * math.pi)
                 heave += s.kerb_mm * 1e-3 * self._fade(s.kerb_hz) * math.sin(self._phase_kerb)
@@ -128,6 +134,8 @@ class Effects:
                 if jerk > s.impact_mps3:
                     self._jolt = max(self._jolt, min(3.0, jerk / 100.0) * s.impact_mm * 1e-3)
             self._last_acc = (a[0], a[1], a[2])
-            heave += self._jolt
+            broad += self._jolt
             self._jolt *= math.exp(-dt / s.impact_decay_s)
+        if s.road or s.impacts:
+            heave += self._lp(broad, dt)
         return heave, 0.0, pitch

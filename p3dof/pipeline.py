@@ -171,6 +171,7 @@ class RunSummary:
         cueing: The cueing's own counters (MPC: solves, fallbacks, solve time p50/p99 [ms]).
         perception: The cueing-quality report (:meth:`p3dof.perception.CueingQuality.as_dict`),
             when one was made (``demo``, ``run --out``, ``assess``).
+        torque: The motor-torque report (:meth:`p3dof.torque.TorqueReport.as_dict`), likewise.
     """
 
     solver: str
@@ -204,6 +205,7 @@ class RunSummary:
     device_lost_at_s: float | None = None
     perception: dict[str, Any] | None = None
     cueing: dict[str, Any] = field(default_factory=dict)
+    torque: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .actuators import MICROSTEPS, Actuator, Actuators
+from .actuators import MICROSTEPS, Actuator, Actuators, MotorSpec
 from .exceptions import GeometryError, InvalidInputError, P3dofError
 from .geometry import PlatformGeometry
 from .limits import MotorLimits
@@ -58,6 +58,19 @@ class Smc3:
 
 
 @dataclass(frozen=True)
+class Payload:
+    """What sits on the plate: seat and driver.
+
+    Attributes:
+        mass_kg: Their mass [kg] (the URDF's default: 15 kg seat + 80 kg driver).
+        com_height_m: Their centre of mass above the seat pan [m].
+    """
+
+    mass_kg: float = 95.0
+    com_height_m: float = 0.30
+
+
+@dataclass(frozen=True)
 class Link:
     """How to reach the controller.
 
@@ -86,6 +99,8 @@ class Rig:
         actuators: The three motors' drive trains.
         link: The controller's connection.
         smc3: The SMC3 board's settings (only for ``--device smc3://``).
+        motor: The motors' torque figures (the same model for all three; ``p3dof size``).
+        payload: Seat and driver (mass, centre-of-mass height) for the dynamics.
         park: Pose the platform parks at (home: heave, roll, pitch 0).
         cueing: The cueing profile: ``None`` (the bundled default), a path, or an inline table.
         cueing_by_source: Per source URL scheme (``"forza"``), a profile path or table.
@@ -98,6 +113,8 @@ class Rig:
     actuators: Actuators = field(default_factory=Actuators)
     link: Link = field(default_factory=Link)
     smc3: Smc3 = field(default_factory=Smc3)
+    motor: MotorSpec = field(default_factory=MotorSpec)
+    payload: Payload = field(default_factory=Payload)
     park: Target = field(default_factory=Target)
     cueing: str | dict[str, Any] | None = None
     cueing_by_source: dict[str, str | dict[str, Any]] = field(default_factory=dict)
@@ -142,7 +159,7 @@ class Rig:
         """Build from the parsed TOML (see :func:`template`); :class:`RigError` lists every problem."""
         probs: list[str] = []
         r = _Reader(data, probs)
-        r.sections({"rig", "geometry", "actuators", "link", "smc3", "park", "cueing", "solver"})
+        r.sections({"rig", "geometry", "actuators", "link", "smc3", "motor", "payload", "park", "cueing", "solver"})
         # what a physical rig must state (the defaults are the paper's seat, not yours)
         r.required("geometry", ("R_mm", "r_mm", "l1_mm", "l2_mm", "motor_limit_deg"))
         r.required("actuators", ("full_steps_per_rev", "microsteps"))
@@ -172,6 +189,11 @@ class Rig:
         )
         r.known("link", {"port", "baud", "status_interval_s", "watchdog_ms", "grace_s"})
         smc3 = _smc3(r)
+        motor = _motor(r, probs)
+        payload = Payload(
+            r.number("payload", "mass_kg", 95.0, 0.0, 1000.0), r.number("payload", "com_height_m", 0.30, -1.0, 3.0)
+        )
+        r.known("payload", {"mass_kg", "com_height_m"})
         lim_deg = math.degrees(g["motor_limit"])
         park = Target(
             _m(r.number("park", "heave_mm", 0.0, -500.0, 500.0)),
@@ -224,6 +246,8 @@ class Rig:
             actuators=actuators,
             link=link,
             smc3=smc3,
+            motor=motor,
+            payload=payload,
             park=park,
             cueing=profile,
             cueing_by_source=by_source,
@@ -261,6 +285,12 @@ class Rig:
         )
         out.append(
             f"cueing: {_name(self.cueing)}" + "".join(f"; {k}://: {_name(v)}" for k, v in self.cueing_by_source.items())
+        )
+        mo, pl = self.motor, self.payload
+        out.append(
+            f"motor: {mo.name}, holding {mo.holding_torque:g} N m, pull-out {mo.curve_torque[0]:g} N m at"
+            f" {mo.curve_rpm[0]:g} rpm .. {mo.curve_torque[-1]:g} N m at {mo.curve_rpm[-1]:g} rpm; payload"
+            f" {pl.mass_kg:g} kg, centre of mass {pl.com_height_m * 1e3:.0f} mm above the seat pan"
         )
         out.append(f"solver: {self.solver}" + (f" {self.solver_options}" if self.solver_options else ""))
         return out
@@ -381,6 +411,50 @@ def _smc3(r: _Reader) -> Smc3:
     return Smc3(baud, (pots[0], pots[1], pots[2]))
 
 
+def _motor(r: _Reader, probs: list[str]) -> MotorSpec:
+    d = MotorSpec()
+    tab = r.table("motor")
+    r.known(
+        "motor",
+        {
+            "name",
+            "holding_torque_Nm",
+            "pullout_rpm",
+            "pullout_Nm",
+            "rotor_inertia_kgm2",
+            "gearbox_efficiency",
+            "max_step_rate_hz",
+        },
+    )
+    holding = r.number("motor", "holding_torque_Nm", d.holding_torque, 1e-3, 1e4)
+    curve: dict[str, Any] = {}
+    if ("pullout_rpm" in tab) != ("pullout_Nm" in tab):
+        probs.append("motor: give both pullout_rpm and pullout_Nm (the curve's speeds and torques), or neither")
+    elif "pullout_rpm" in tab:
+        n, t = tab["pullout_rpm"], tab["pullout_Nm"]
+        ok = isinstance(n, list) and isinstance(t, list) and len(n) == len(t) >= 2
+        if not ok or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in [*n, *t]):
+            probs.append("motor.pullout_rpm / pullout_Nm: two lists of numbers of the same length (2 or more)")
+        else:
+            curve = {"curve_rpm": tuple(float(x) for x in n), "curve_torque": tuple(float(x) for x in t)}
+    elif holding != d.holding_torque:  # the generic curve, scaled to this holding torque
+        from .actuators import _CURVE_RPM, _generic_pullout
+
+        curve = {"curve_torque": _generic_pullout(holding, _CURVE_RPM)}
+    try:
+        return MotorSpec(
+            name=r.string("motor", "name", d.name),
+            holding_torque=holding,
+            rotor_inertia=r.number("motor", "rotor_inertia_kgm2", d.rotor_inertia, 0.0, 10.0),
+            gearbox_efficiency=r.number("motor", "gearbox_efficiency", d.gearbox_efficiency, 0.05, 1.0),
+            max_step_rate=r.number("motor", "max_step_rate_hz", d.max_step_rate, 1.0, 1e7),
+            **curve,
+        )
+    except InvalidInputError as e:
+        probs.append(f"motor.{e.field}: {str(e).split(': ', 1)[-1]}")
+        return d
+
+
 def _actuators(r: _Reader, probs: list[str]) -> Actuators:
     base = r.table("actuators")
     motors = []
@@ -491,6 +565,22 @@ max_accel_deg_s2 = 1800.0
 
 # [actuators.motor2]
 # direction = -1
+
+[motor]
+# The motors' torque (the same model for all three), for `p3dof size` and the torque report.
+name = "34HS59-5004D"
+holding_torque_Nm = 12.0 # StepperOnline's listing (12-13 N m elsewhere)
+# The pull-out curve of YOUR driver and supply, from the datasheet (motor shaft rpm -> N m). Left
+# out, a generic curve scaled to holding_torque_Nm is used (an assumption, see docs/sizing.md).
+# pullout_rpm = [0, 60, 120, 240, 360, 480, 600, 900]
+# pullout_Nm = [10.2, 9.77, 8.75, 6.53, 4.95, 3.92, 3.23, 2.21]
+rotor_inertia_kgm2 = 4.0e-4
+gearbox_efficiency = 0.9 # used only with gear_ratio != 1
+max_step_rate_hz = 1333  # microsteps/s per motor the controller can issue (UNO: ~4000 in total)
+
+[payload]
+mass_kg = 95.0           # seat + driver on the plate
+com_height_m = 0.30      # their centre of mass above the seat pan
 
 [link]
 port = ""                # /dev/ttyACM0, COM3, socket://127.0.0.1:5555 (the emulator)

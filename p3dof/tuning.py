@@ -1,13 +1,20 @@
-"""Auto-tuning of the classical washout on a recording (``p3dof tune``).
+"""Auto-tuning of the cueing on a recording (``p3dof tune``): the classical washout or the MPC.
 
-The search maximises the perceived-motion ``score`` of :mod:`p3dof.perception` on the recording,
-run offline through the whole pipeline (cueing, soft limit, IK, motor model), subject to the rig's
+The search maximises the perceived-motion ``score`` of :mod:`p3dof.perception` on the recording, run
+offline through the whole pipeline (cueing, soft limit, IK, motor model), subject to the rig's
 limits: the cost is ``-score`` plus penalties for cueing beyond the workspace edge (the fraction of
-time it asked for more than the rig has) and for using more than ``1 - margin`` of the reach in any
-DOF. The motor speed and acceleration limits hold by construction (the pipeline clamps every
-command; a profile that leans on the clamps shows up as delay and lower correlation, so it scores
-worse). The optimiser is scipy's bounded Nelder-Mead (derivative-free) in normalised coordinates,
-started from the given profile, with a fixed seed for the initial simplex, so a run is reproducible.
+time it asked for more than the rig has) and for the fraction of time any motor is commanded beyond
+``1 - margin`` of its limit (the workspace's edge is the motor limit: a margin there is a margin to
+the edge in every direction, combined poses included, whatever the algorithm). The motor speed and
+acceleration limits hold by construction (the pipeline clamps every command; a profile that leans on
+the clamps shows up as delay and lower correlation, so it scores worse). The optimiser is scipy's
+bounded Nelder-Mead (derivative-free) in normalised coordinates (logarithmic for the MPC's weights,
+which matter by ratio), started from the given profile, with a fixed seed for the initial simplex,
+so a run is reproducible.
+
+The classical search covers :data:`PARAMETERS` (gains, filter frequencies, tilt cap and rate); the
+MPC search :data:`MPC_PARAMETERS` (its weights and its own rate and heave-acceleration bounds; the
+horizon is left alone: it sets the solve time, not only the motion).
 """
 
 from __future__ import annotations
@@ -23,10 +30,10 @@ import numpy as np
 from .cueing import Profile
 from .exceptions import InvalidInputError
 
-__all__ = ["PARAMETERS", "TuneResult", "evaluate", "tune"]
+__all__ = ["ALGORITHMS", "MPC_PARAMETERS", "PARAMETERS", "TuneResult", "evaluate", "tune"]
 
 PARAMETERS: dict[str, tuple[str, str, float, float]] = {
-    # name: (section, key, low, high)
+    # name: (section, key, low, high); searched on a linear scale
     "tilt.gain_pitch": ("tilt", "gain_pitch", 0.2, 2.0),
     "tilt.gain_roll": ("tilt", "gain_roll", 0.2, 2.0),
     "tilt.lp_omega_radps": ("tilt", "lp_omega_radps", 1.0, 12.0),
@@ -39,6 +46,38 @@ PARAMETERS: dict[str, tuple[str, str, float, float]] = {
     "rotation.hp_omega_radps": ("rotation", "hp_omega_radps", 0.2, 4.0),
 }
 """The classical profile's searched keys and their bounds (units in the key names)."""
+
+MPC_PARAMETERS: dict[str, tuple[str, str, float, float]] = {
+    # name: (section, key, low, high); weights on a log scale (see _LOG)
+    "mpc.weight_force": ("mpc", "weight_force", 0.05, 20.0),
+    "mpc.weight_rate": ("mpc", "weight_rate", 0.05, 50.0),
+    "mpc.weight_return": ("mpc", "weight_return", 0.01, 10.0),
+    "mpc.weight_effort": ("mpc", "weight_effort", 1e-3, 2.0),
+    "mpc.rate_limit_deg_s": ("mpc", "rate_limit_deg_s", 2.0, 30.0),
+    "mpc.heave_accel_mps2": ("mpc", "heave_accel_mps2", 0.5, 8.0),
+}
+"""The MPC profile's searched keys (its ``[mpc]`` section) and their bounds."""
+
+ALGORITHMS = {"classical": PARAMETERS, "mpc": MPC_PARAMETERS}
+"""The searched keys of each cueing algorithm (``--algorithm``)."""
+
+_LOG = {n for n in MPC_PARAMETERS if ".weight_" in n}
+
+
+def _table(names: tuple[str, ...]) -> dict[str, tuple[str, str, float, float]]:
+    return {n: {**PARAMETERS, **MPC_PARAMETERS}[n] for n in names}
+
+
+def _to_value(name: str, u: float, lo: float, hi: float) -> float:
+    if name in _LOG:
+        return float(lo * (hi / lo) ** u)
+    return float(lo + u * (hi - lo))
+
+
+def _to_unit(name: str, x: float, lo: float, hi: float) -> float:
+    if name in _LOG:
+        return float(np.clip(math.log(max(x, 1e-12) / lo) / math.log(hi / lo), 0.0, 1.0))
+    return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
 
 
 @dataclass
@@ -61,9 +100,8 @@ class TuneResult:
 
 def _with(profile: Profile, values: dict[str, float]) -> Profile:
     out = copy.deepcopy(profile)
-    for name, v in values.items():
-        sec, key, _lo, _hi = PARAMETERS[name]
-        setattr(getattr(out, sec), key, float(v))
+    for name, (sec, key, _lo, _hi) in _table(tuple(values)).items():
+        setattr(getattr(out, sec), key, float(values[name]))
     return out
 
 
@@ -77,7 +115,8 @@ def evaluate(samples: list[Any], profile: Profile, rig: Any, margin: float = 0.1
     pipe = Pipeline(ReplaySource(samples, "tune"), profile=profile, platform=Platform(rig.geometry), limits=rig.limits)
     rep = pipe.run_offline(progress=False)
     q = assess_report(rep, pipe.platform)
-    over = sum(max(0.0, w["max"] - (1.0 - margin)) for w in q.workspace.values())
+    near_edge = np.abs(rep.commanded).max(axis=1) > (1.0 - margin) * rig.geometry.motor_limit
+    over = float(near_edge[rep.active].mean()) if rep.active.any() else 0.0
     beyond = q.beyond_edge_s / max(q.duration_s, 1e-9)
     cost = -q.score + 2.0 * beyond + 2.0 * over
     if rep.summary.limit_violations or rep.summary.rate_violations:  # never (clamped), but never accepted
@@ -94,8 +133,10 @@ def tune(
     margin: float = 0.1,
     parameters: tuple[str, ...] | None = None,
     progress: Callable[[int, float, float], None] | None = None,
+    algorithm: str | None = None,
 ) -> TuneResult:
-    """Search the classical profile's :data:`PARAMETERS` for the best score on ``samples``.
+    """Search the profile's keys (:data:`PARAMETERS`, or :data:`MPC_PARAMETERS` for the MPC) for the
+    best score on ``samples``.
 
     Args:
         samples: The recording (telemetry samples).
@@ -103,27 +144,38 @@ def tune(
         rig: Geometry and limits (:class:`p3dof.rig.Rig`).
         evaluations: Runs the search may make (each is one offline pass over ``samples``).
         seed: Seed of the initial simplex (reproducible runs).
-        margin: Share of the reach in each DOF to keep unused.
-        parameters: The keys to search (default all of :data:`PARAMETERS`).
+        margin: Share of the motor range to keep unused (penalised by the time beyond it).
+        parameters: The keys to search (default all of the algorithm's table).
         progress: Called after each run with (evaluation, cost, best cost so far).
+        algorithm: ``"classical"`` or ``"mpc"`` (default: the profile's); the result runs it.
 
     Raises:
-        InvalidInputError: No samples, unknown parameter names, fewer than 2 evaluations.
+        InvalidInputError: No samples, an unknown algorithm or parameter names, fewer than 2
+            evaluations.
     """
     from scipy.optimize import minimize
 
     if not samples:
         raise InvalidInputError("recording", "empty", "has no samples to tune on")
-    names = tuple(parameters or PARAMETERS)
-    unknown = [n for n in names if n not in PARAMETERS]
+    algorithm = algorithm or profile.algorithm
+    if algorithm not in ALGORITHMS:
+        raise InvalidInputError("algorithm", algorithm, f"unknown; choose from {', '.join(ALGORITHMS)}")
+    table = ALGORITHMS[algorithm]
+    names = tuple(parameters or table)
+    unknown = [n for n in names if n not in table]
     if unknown:
-        raise InvalidInputError("parameters", unknown, f"unknown; choose from {', '.join(PARAMETERS)}")
+        raise InvalidInputError("parameters", unknown, f"unknown for {algorithm}; choose from {', '.join(table)}")
     if evaluations < 2:
         raise InvalidInputError("evaluations", evaluations, "must be at least 2")
-    lo = np.array([PARAMETERS[n][2] for n in names])
-    hi = np.array([PARAMETERS[n][3] for n in names])
-    x0 = np.array([getattr(getattr(profile, PARAMETERS[n][0]), PARAMETERS[n][1]) for n in names], float)
-    u0 = np.clip((x0 - lo) / (hi - lo), 0.0, 1.0)
+    profile = copy.deepcopy(profile)
+    profile.algorithm = algorithm
+    bounds = [(table[n][2], table[n][3]) for n in names]
+    x0 = [float(getattr(getattr(profile, table[n][0]), table[n][1])) for n in names]
+    u0 = np.array([_to_unit(n, x, lo, hi) for n, x, (lo, hi) in zip(names, x0, bounds)])
+
+    def values_of(u: np.ndarray) -> dict[str, float]:
+        return {n: _to_value(n, float(ui), lo, hi) for n, ui, (lo, hi) in zip(names, u, bounds)}
+
     history: list[tuple[int, float, float]] = []
     cache: dict[tuple[float, ...], tuple[float, Any]] = {}
     best = [math.inf]
@@ -134,7 +186,7 @@ def tune(
         if key not in cache:
             if len(history) >= evaluations:
                 return math.inf  # budget spent: the optimiser stops on maxfev anyway
-            c, q = evaluate(samples, _with(profile, dict(zip(names, lo + u * (hi - lo)))), rig, margin)
+            c, q = evaluate(samples, _with(profile, values_of(u)), rig, margin)
             cache[key] = (c, q)
             best[0] = min(best[0], c)
             history.append((len(history) + 1, c, q.score))
@@ -160,7 +212,7 @@ def tune(
     ubest = np.array(key)
     if cbest >= c0:  # nothing better found: keep the starting profile
         ubest, qbest = u0, before
-    values = dict(zip(names, lo + ubest * (hi - lo)))
+    values = values_of(ubest)
     return TuneResult(
         profile=_with(profile, values),
         before=before,

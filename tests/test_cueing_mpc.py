@@ -75,13 +75,13 @@ def test_a_failing_qp_falls_back_to_the_classical_washout_and_recovers():
     prof = load_profile("mpc")
     cue = MpcCueing(prof, Platform(), 0.01)
     ref = MotionCueing(prof)
-    cue.solver.update_settings(max_iter=1)  # the real OSQP, stopped before it can solve
+    cue.solver.update_settings(max_iter=1, eps_abs=1e-15, eps_rel=1e-15)  # the real OSQP, stopped before it can solve
     s = TelemetrySample(0.0, (-6.0, 3.0, 0.0), (0.1, 0.0, 0.0), speed=20.0)
     for _ in range(20):
         out, want = cue.update(s, 0.01), ref.update(s, 0.01)
         assert out == want  # the classical target, exactly
     assert cue.stats["fallbacks"] == 20
-    cue.solver.update_settings(max_iter=400)
+    cue.solver.update_settings(max_iter=400, eps_abs=1e-4, eps_rel=1e-4)
     for _ in range(30):
         out = cue.update(s, 0.01)
     assert cue.stats["fallbacks"] < 25 and out != ref.update(s, 0.01)  # the MPC plans again

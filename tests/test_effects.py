@@ -104,8 +104,10 @@ def test_impacts_jolt_and_decay():
     samples = [TelemetrySample(i * DT, (0, 0, 5.0 if i >= 50 else 0.0), speed=20.0) for i in range(100)]
     ref = _run(load_profile(), samples)[:, 0]
     jolt = _run(prof, samples)[:, 0] - ref
-    assert jolt[:50].max() < 1e-12 and jolt[50] == pytest.approx(3 * 2e-3)  # jerk 500 m/s^3: capped at 3x
-    assert jolt[60] < 0.3 * jolt[50]
+    peak = int(np.argmax(jolt))
+    assert jolt[:50].max() < 1e-12 and 50 <= peak <= 53  # at once (the 15 Hz band limit smooths the edge)
+    assert jolt[peak] == pytest.approx(3 * 2e-3, rel=0.35)  # jerk 500 m/s^3: capped at 3x impact_mm
+    assert jolt[peak + 10] < 0.3 * jolt[peak]
 
 
 def test_all_effects_through_the_pipeline_stay_within_the_limits():
@@ -120,6 +122,23 @@ def test_all_effects_through_the_pipeline_stay_within_the_limits():
     assert rep.summary.limit_violations == rep.summary.rate_violations == 0
     ref = Pipeline(ReplaySource(base), rate=100).run_offline(progress=False)
     assert np.abs(rep.target[:, 0] - ref.target[:, 0]).max() > 1e-3  # the effects are there
+
+
+def test_the_bundled_session_exercises_each_effect():
+    """The bundled session carries rpm, gear, suspension and kerbs: each effect on its own moves the
+    seat there (within the motors' band and the limits), and the heave channel has work to do."""
+    base = read_recording(SAMPLE_PATH)[0]
+    assert all(s.rpm is not None and s.gear is not None and s.suspension is not None for s in base)
+    ref = _run(load_profile(), base)
+    assert np.ptp(ref[:, 0]) > 0.03  # crests and compressions: heave of several cm before the soft limit
+    for effect, channel, at_least in (("road", 0, 8e-4), ("shift", 2, 0.01), ("impacts", 0, 1e-3)):
+        out = _run(load_profile({"effects": {effect: True}}), base)
+        diff = out - ref
+        assert np.abs(diff[:, channel]).max() > at_least, effect
+        f, a = _spectrum(diff[:, channel])
+        assert (a[f > 20] ** 2).sum() < 0.02 * (a**2).sum(), effect  # little power beyond max_hz (15 Hz)
+    # the engine renders only below max_hz: at this session's 4200..7800 rpm it is far above it
+    assert np.array_equal(_run(load_profile({"effects": {"engine": True}}), base), ref)
 
 
 def test_sources_fill_rpm_gear_and_suspension():

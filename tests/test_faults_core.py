@@ -257,6 +257,33 @@ def test_recordings_round_trip_exactly_for_long_sessions(tmp_path):
         assert not rej and [s.as_row() for s in back] == [s.as_row() for s in samples]
 
 
+def test_recordings_keep_the_optional_fields_and_read_old_files(tmp_path):
+    from p3dof.telemetry import read_recording, write_recording
+    from p3dof.telemetry.sample import TelemetrySample as S
+
+    samples = [
+        S(0.0, speed=10.0, rpm=6500.5, gear=3, suspension=(0.01, -0.002, 0.0, 1e-5), surface=1),
+        S(0.01, speed=10.0),  # a game that sends none of them
+        S(0.02, speed=10.0, gear=-1),
+    ]
+    write_recording(tmp_path / "r.csv", samples)
+    back, rej = read_recording(tmp_path / "r.csv")
+    assert not rej and back == samples
+    # a recording from before the optional columns (or another tool): the fields are None
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    header = next(ln for ln in lines if not ln.startswith("#"))
+    keep = len(header.split(",")) - 7
+    old = [ln if ln.startswith("#") else ",".join(ln.split(",")[:keep]) for ln in lines]
+    (tmp_path / "old.csv").write_text("\n".join(old) + "\n")
+    back, rej = read_recording(tmp_path / "old.csv")
+    assert not rej and [b.rpm for b in back] == [None] * 3 and back[0].as_row() == samples[0].as_row()
+    # a garbled optional cell rejects that row, counted; the others read
+    bad = [ln.replace("6500.5", "fast") for ln in lines]
+    (tmp_path / "bad.csv").write_text("\n".join(bad) + "\n")
+    back, rej = read_recording(tmp_path / "bad.csv")
+    assert rej == {"malformed_row": 1} and back == samples[1:]
+
+
 def test_a_live_source_that_stays_silent_is_announced():
     from p3dof.pipeline import Pipeline
     from p3dof.telemetry import open_source

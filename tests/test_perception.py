@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 
+import p3dof
 from p3dof.perception import (
     OTOLITH,
     SCC,
@@ -155,7 +156,7 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     text = prof.read_text()
-    assert text.startswith("# tuned by `p3dof tune sample`") and "[tilt]" in text
+    assert text.startswith("# tuned by `p3dof tune sample --algorithm classical`") and "[tilt]" in text
     before, after = (float(x) for x in text.splitlines()[1].split("score ")[1].split(" (")[0].split(" -> "))
     assert after > before + 0.01, text.splitlines()[:3]
     from p3dof.cueing import load_profile
@@ -170,7 +171,7 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
     d = json.loads(run.stdout)
     assert d["perception"]["score"] == pytest.approx(after, abs=0.02)  # the same score when run again
     assert d["limit_violations"] == d["rate_violations"] == 0
-    for bad, match in ((["--algorithm", "mpc"], "not implemented"), (["--evaluations", "1"], "at least 2")):
+    for bad, match in ((["--algorithm", "fuzzy"], "invalid choice"), (["--evaluations", "1"], "at least 2")):
         b = subprocess.run(
             [*cmd[:-2], "--out", str(tmp_path / "x.toml"), *bad], capture_output=True, text=True, timeout=120
         )
@@ -179,3 +180,34 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
         [*cmd[:-2], "--out", str(tmp_path / "no" / "such" / "x.toml")], capture_output=True, text=True, timeout=120
     )
     assert unwritable.returncode != 0 and "cannot write" in unwritable.stderr  # said at once, before the search
+
+
+def test_tune_the_mpc_weights(tmp_path):
+    """``--algorithm mpc`` searches the [mpc] weights and bounds (log scale for the weights) from the
+    bundled MPC profile; the result is an MPC profile that scores what the search said."""
+    from p3dof.cueing import load_profile
+    from p3dof.rig import Rig
+    from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
+    from p3dof.tuning import MPC_PARAMETERS, evaluate, tune
+
+    samples = [s for s in read_recording(SAMPLE_PATH)[0] if s.t <= 6.0]
+    start = load_profile("mpc")
+    res = tune(samples, start, Rig(), evaluations=6, seed=1)
+    assert res.profile.algorithm == "mpc" and set(res.values) == set(MPC_PARAMETERS)
+    assert res.after.score >= res.before.score and res.evaluations <= 6
+    for name, (a, b) in res.values.items():
+        lo, hi = MPC_PARAMETERS[name][2:]
+        assert lo <= b <= hi and a == pytest.approx(getattr(start.mpc, MPC_PARAMETERS[name][1]))
+    _, q = evaluate(samples, res.profile, Rig())
+    assert q.score == pytest.approx(res.after.score)  # reproducible
+    # a classical profile tuned as MPC runs the MPC; classical keys are not MPC keys
+    assert tune(samples, load_profile(), Rig(), evaluations=2, algorithm="mpc").profile.algorithm == "mpc"
+    with pytest.raises(p3dof.InvalidInputError, match="unknown for mpc"):
+        tune(samples, start, Rig(), evaluations=2, parameters=("tilt.gain_roll",))
+    # the CLI writes it as an MPC profile, commented, that loads
+    out = tmp_path / "mpc_tuned.toml"
+    cmd = ["tune", "sample", "--algorithm", "mpc", "--duration", "4", "--evaluations", "3", "--out", str(out)]
+    r = subprocess.run([sys.executable, "-m", "p3dof", *cmd], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert out.read_text().startswith("# tuned by `p3dof tune sample --algorithm mpc`")
+    assert load_profile(out).algorithm == "mpc"

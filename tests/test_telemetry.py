@@ -168,16 +168,36 @@ def test_sample_session_is_50s_synthetic_and_current():
     src = open_source("sample")
     assert src.duration == pytest.approx(50.0)
     with __import__("gzip").open(SAMPLE_PATH, "rt") as fh:
-        head = fh.read(600)
+        head = fh.read(800)
     assert "SYNTHETIC" in head
     fresh = synthetic.generate()
-    assert len(fresh) == len(src._samples)
+    assert fresh == src.samples  # the shipped file is what the generator makes, field for field
     a = np.array([s.as_row() for s in fresh])
-    b = np.array([s.as_row() for s in src._samples])
-    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6)  # the file stores 6 significant digits
-    # it has what the issue asks for: acceleration, braking, left and right corners, kerbs
+    # it has what the issues ask for: acceleration, braking, left and right corners ...
     assert a[:, 1].max() > 3 and a[:, 1].min() < -7 and a[:, 2].max() > 7 and a[:, 2].min() < -7
-    assert np.abs(a[:, 3]).max() > 2.5
+    # ... and vertical content: crests (the car goes light for a second), compressions, road texture
+    az = a[:, 3]
+    slow = np.convolve(az, np.ones(50) / 50, mode="same")  # 0.5 s means: the hills, not the texture
+    assert slow.min() < -2.0 and slow.max() > 1.5
+    surface = np.array([s.surface for s in fresh])
+    road = surface == 0
+    assert 0.2 < np.std(az[road] - slow[road]) < 1.5  # texture: felt, not violent
+    f = np.fft.rfftfreq(len(az), 0.01)
+    spec = np.abs(np.fft.rfft(az))
+    assert spec[(f > 3) & (f < 15)].sum() > 0.2 * spec[f < 3].sum()  # content in the effects' band
+    # kerbs: marked as surface 1 and shaking the inside wheels at ~12 Hz
+    travel = np.array([s.suspension for s in fresh])
+    assert 0.02 < surface.mean() < 0.1
+    on = surface == 1
+    assert np.std(np.diff(travel[on], axis=0)) > 3 * np.std(np.diff(travel[road], axis=0))
+    # braking compresses the front, a left turn the right-hand wheels
+    brake, left = a[:, 1] < -6, a[:, 2] > 6
+    assert travel[brake, :2].mean() > travel[brake, 2:].mean() + 0.01
+    assert travel[left][:, [1, 3]].mean() > travel[left][:, [0, 2]].mean() + 0.01
+    # an engine and a gearbox: rpm within the rev range, shifts up and down
+    rpm = np.array([s.rpm for s in fresh])
+    gear = np.array([s.gear for s in fresh])
+    assert rpm.min() > 1000 and rpm.max() < 8000 and (np.diff(gear) > 0).sum() >= 3 and (np.diff(gear) < 0).sum() >= 3
 
 
 def test_forza_listener_over_real_udp():

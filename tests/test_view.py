@@ -348,7 +348,7 @@ def test_status_stream_and_controls_on_loopback(live):
     assert code == 400
     code, body = _http("POST", live.base() + "/api/profile", json={})
     assert code == 200 and body["path"].endswith("tuned.toml")
-    assert load_profile(body["path"]).heave.gain == pytest.approx(0.5)  # master 0.5 folded into the gains
+    assert load_profile(body["path"]).heave.gain == pytest.approx(0.5 * load_profile().heave.gain)  # master 0.5 folded in
     code, body = _http("POST", live.base() + "/api/estop", json={})
     assert code == 200 and body["controls"]["estop"]
     code, body = _http("POST", live.base() + "/api/resume", json={})
@@ -397,7 +397,7 @@ def test_save_profile_keeps_comments_and_refuses_unwritable(tmp_path):
     text = p.read_text()
     assert "# classical washout value" in text  # the bundled comments came along
     prof = load_profile(p)
-    assert prof.heave.gain == 0.5 and prof.tilt.gain_pitch == 1.0 and prof.rotation.gain_roll == 0.5
+    assert prof.heave.gain == pytest.approx(0.15) and prof.tilt.gain_pitch == 1.0 and prof.rotation.gain_roll == 0.5
     p2 = save_profile(p, prof, rotation=2.0)
     assert load_profile(p2).rotation.gain_roll == 1.0 and "# classical washout value" in p2.read_text()
     if os.geteuid() != 0:

@@ -18,7 +18,7 @@ from typing import NoReturn
 
 from .. import __version__
 from ..exceptions import DeviceError, OutputError, P3dofError, TelemetryError, UnreachableError
-from . import hardware, kinematics, rigcmd, runtime, tools
+from . import hardware, kinematics, rigcmd, runtime, sizing, tools
 from ._common import (
     EXIT_CODES,
     EXIT_DEVICE,
@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"p3dof {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for family in (kinematics, runtime, hardware, rigcmd, tools):
+    for family in (kinematics, runtime, hardware, rigcmd, sizing, tools):
         family.add_parsers(sub)
     return parser
 

@@ -38,7 +38,7 @@ def view_address(text: str) -> Any:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any = None) -> None:
+def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any = None, torque: Any = None) -> None:
     print(title)
     print(f"  source {s.source} -> solver {s.solver} -> {s.sink} at {s.rate_hz:g} Hz")
     print(f"  samples: {s.samples} control ticks ({s.active_samples} driven by telemetry)")
@@ -81,6 +81,9 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any 
         print("  stopped by a signal (Ctrl-C / SIGTERM / SIGHUP): parked and written")
     if quality is not None:
         for line in quality.lines():
+            print("  " + line)
+    if torque is not None:
+        for line in torque.lines():
             print("  " + line)
     for f in s.files:
         print(f"  wrote {f}")
@@ -184,13 +187,16 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, titl
     if offline:
         settings = sink.settings if isinstance(sink, SimulatedMotors) else None
         summary.gain_k_rms_deg = {f"{g.k:g}": g.rms_deg for g in gain_study(report, pipe.limits, settings=settings)}
-    quality = None
+    quality = torque = None
     if (offline or out is not None) and report.active.any():
         quality = _quality(report, pipe, out, summary)
+        torque = _torque(
+            report, rig, out, summary, getattr(args, "payload_kg", None), getattr(args, "com_height_m", None)
+        )
     if args.json:
         print(json.dumps(summary.as_dict(), indent=2, default=float))
     else:
-        print_summary(summary, title or ("p3dof demo summary" if offline else "p3dof run summary"), quality)
+        print_summary(summary, title or ("p3dof demo summary" if offline else "p3dof run summary"), quality, torque)
     if summary.device_lost_at_s is not None:
         say(f"error: device lost at t = {summary.device_lost_at_s:.2f} s; platform state unknown")
         return EXIT_DEVICE
@@ -213,6 +219,33 @@ def _quality(report: Any, pipe: Any, out: str | Path | None, summary: RunSummary
     if out is not None:
         summary.files.append(str(plot_perception(q, Path(out, "perception.png"))))
     return q
+
+
+def _torque(
+    report: Any,
+    rig: Any,
+    out: str | Path | None,
+    summary: RunSummary,
+    payload_kg: float | None = None,
+    com_height_m: float | None = None,
+) -> Any:
+    """The motor-torque report of a run's actual angles (into the summary; ``torque.png`` with ``out``)."""
+    from ..torque import assess_torque, plot_torque
+
+    tr = assess_torque(
+        report.t,
+        report.actual,
+        rig.geometry,
+        rig.actuators,
+        rig.motor,
+        rig.payload.mass_kg if payload_kg is None else payload_kg,
+        rig.payload.com_height_m if com_height_m is None else com_height_m,
+        active=report.active,
+    )
+    summary.torque = tr.as_dict()
+    if out is not None:
+        summary.files.append(str(plot_torque(tr, Path(out, "torque.png"))))
+    return tr
 
 
 def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, rig: Any, source_url: str) -> Any:
@@ -279,14 +312,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     """Search the cueing profile for the best perceived-motion score on a recording."""
     from ..cueing import load_profile, save_profile
-    from ..telemetry import open_source
+    from ..telemetry import ReplaySource, open_source
     from ..tuning import tune
-
-    if args.algorithm != "classical":
-        raise InvalidInputError(
-            "--algorithm", args.algorithm, "only 'classical' can be tuned: the MPC cueing is not implemented yet"
-        )
-    from ..telemetry import ReplaySource
 
     src = open_source(_recording_url(args.recording))
     assert isinstance(src, ReplaySource)  # sample, file:// and ibt:// are replays
@@ -295,6 +322,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         samples = [s for s in samples if s.t - samples[0].t <= args.duration]
     rig = rig_from_args(args)
     start = load_profile(args.profile if args.profile else rig.profile_for(src.url))
+    if args.algorithm == "mpc" and not args.profile and start.algorithm != "mpc":
+        start = load_profile("mpc")  # the rig's profile is classical: start from the bundled MPC one
     out = Path(args.out)
     if out.exists() and out.is_dir():
         raise OutputError(f"{out}: is a directory; --out takes the profile file to write")
@@ -321,14 +350,22 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     try:
         res = tune(
-            samples, start, rig, evaluations=args.evaluations, seed=args.seed, margin=args.margin, progress=progress
+            samples,
+            start,
+            rig,
+            evaluations=args.evaluations,
+            seed=args.seed,
+            margin=args.margin,
+            progress=progress,
+            algorithm=args.algorithm,
         )
     finally:
         if bar is not None:
             bar.close()
     path = save_profile(out, res.profile)
     head = [
-        f"# tuned by `p3dof tune {args.recording}` ({res.evaluations} runs, seed {args.seed}, margin {args.margin:g}):",
+        f"# tuned by `p3dof tune {args.recording} --algorithm {args.algorithm}` ({res.evaluations} runs, seed"
+        f" {args.seed}, margin {args.margin:g}):",
         f"# perceived-motion score {res.before.score:+.3f} -> {res.after.score:+.3f} (p3dof.perception; higher is better)",
     ]
     head += [f"#   {k}: {a:.4g} -> {b:.4g}" for k, (a, b) in res.values.items()]
@@ -633,14 +670,24 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
     p.add_argument("--out", required=True, metavar="PROFILE", help="the profile TOML to write")
-    p.add_argument("--algorithm", choices=["classical", "mpc"], default="classical", help="cueing to tune")
+    p.add_argument(
+        "--algorithm",
+        choices=["classical", "mpc"],
+        default="classical",
+        help="cueing to tune: the washout's gains, filters and tilt (classical, default) or the MPC's weights and"
+        " bounds (mpc; starts from --profile if given, else the bundled MPC profile; ~5x slower per run)",
+    )
     p.add_argument("--profile", metavar="FILE", help="start from this profile (default: the rig's, else bundled)")
     p.add_argument(
         "--evaluations", type=int, default=40, metavar="N", help="runs the search may make (default 40; each one pass)"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the search (reproducible; default 0)")
     p.add_argument(
-        "--margin", type=ranged(0.0, 0.5, ""), default=0.1, metavar="F", help="share of the reach to keep unused (0.1)"
+        "--margin",
+        type=ranged(0.0, 0.5, ""),
+        default=0.1,
+        metavar="F",
+        help="share of the motor range to keep unused (0.1)",
     )
     p.add_argument("--duration", type=positive, metavar="S", help="tune on the first S seconds only")
     add_rig_arg(p)

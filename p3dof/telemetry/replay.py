@@ -18,7 +18,7 @@ from urllib.parse import urlparse
 
 from ..outputs import CsvStream
 from .base import Source
-from .sample import CSV_COLUMNS, GameState, TelemetryError, TelemetrySample
+from .sample import CSV_COLUMNS, EXTRA_COLUMNS, GameState, TelemetryError, TelemetrySample
 
 __all__ = [
     "SAMPLE_PATH",
@@ -44,7 +44,26 @@ HEADER = (
     "p3dof telemetry recording v1. Car axes ISO 8855: x forward, y left, z up.",
     "accel: car acceleration without gravity; w: roll/pitch/yaw rates; roll>0 right side down,",
     "pitch>0 nose down. state: 0 driving, 1 paused, 2 in pit, 3 menu. Floats: exact (repr).",
+    "Optional (empty = not sent): rpm [rev/min], gear (-1 reverse, 0 neutral), susp_*_m suspension",
+    "travel per wheel [m, compression +], surface (0 road, 1 kerb, 2 off the road).",
 )
+
+
+def _extras(row: dict[str, str | None], present: tuple[str, ...]) -> dict:
+    """The optional fields of a row (``ValueError`` on a cell that is not a number)."""
+    if not present:
+        return {}
+    cell = {c: (row.get(c) or "").strip() for c in present}
+    out: dict = {}
+    if cell.get("rpm"):
+        out["rpm"] = float(cell["rpm"])
+    for name in ("gear", "surface"):
+        if cell.get(name):
+            out[name] = int(cell[name])
+    travel = [cell.get(c, "") for c in EXTRA_COLUMNS[2:6]]
+    if all(travel):
+        out["suspension"] = tuple(float(x) for x in travel)
+    return out
 
 
 def read_recording(path: str | Path) -> tuple[list[TelemetrySample], Counter]:
@@ -66,6 +85,7 @@ def read_recording(path: str | Path) -> tuple[list[TelemetrySample], Counter]:
             lines = (ln for ln in f if not ln.startswith("#"))
             reader = csv.DictReader(lines)
             cols = reader.fieldnames or []
+            extra = tuple(c for c in EXTRA_COLUMNS if c in cols)
             for c in CSV_COLUMNS:
                 if c not in cols:
                     raise TelemetryError(
@@ -76,11 +96,14 @@ def read_recording(path: str | Path) -> tuple[list[TelemetrySample], Counter]:
                 try:
                     v = [float(row[c]) for c in CSV_COLUMNS]
                     state = GameState(int(v[11]))
+                    opt = _extras(row, extra)
                 except (TypeError, ValueError, OverflowError):
                     rejected["malformed_row"] += 1
                     continue
                 out.append(
-                    TelemetrySample(v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8], v[9]), v[10], state)
+                    TelemetrySample(
+                        v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8], v[9]), v[10], state, **opt
+                    )
                 )
     except TelemetryError:
         raise
@@ -91,15 +114,24 @@ def read_recording(path: str | Path) -> tuple[list[TelemetrySample], Counter]:
     return out, rejected
 
 
-def sample_row(s: TelemetrySample) -> list[float | int]:
-    """The CSV row of a sample (columns :data:`~p3dof.telemetry.sample.CSV_COLUMNS`)."""
-    return [float(x) for x in s.as_row()[:-1]] + [int(s.state)]
+def sample_row(s: TelemetrySample) -> list[float | int | str]:
+    """The CSV row of a sample (columns :data:`~p3dof.telemetry.sample.CSV_COLUMNS`, then
+    :data:`~p3dof.telemetry.sample.EXTRA_COLUMNS` with empty cells for the fields not sent)."""
+    travel: tuple[float | str, ...] = tuple(s.suspension) if s.suspension is not None else ("",) * 4
+    return [
+        *(float(x) for x in s.as_row()[:-1]),
+        int(s.state),
+        "" if s.rpm is None else float(s.rpm),
+        "" if s.gear is None else int(s.gear),
+        *(x if x == "" else float(x) for x in travel),
+        "" if s.surface is None else int(s.surface),
+    ]
 
 
 def open_recording(path: str | Path, comment: str = "", flush_interval: float = 1.0) -> CsvStream:
     """A :class:`~p3dof.outputs.CsvStream` for a recording (header and columns written), to
     :meth:`~p3dof.outputs.CsvStream.write` ``sample_row(s)`` into as samples arrive."""
-    return CsvStream(path, CSV_COLUMNS, (*HEADER, *comment.splitlines()), flush_interval)
+    return CsvStream(path, CSV_COLUMNS + EXTRA_COLUMNS, (*HEADER, *comment.splitlines()), flush_interval)
 
 
 def write_recording(path: str | Path, samples: Iterable[TelemetrySample], comment: str = "") -> int:

@@ -11,6 +11,7 @@ from ..exceptions import TelemetryError
 __all__ = [
     "CSV_COLUMNS",
     "DEFAULT_SIGNS",
+    "EXTRA_COLUMNS",
     "LIMITS",
     "AxisSigns",
     "G",
@@ -67,7 +68,8 @@ class TelemetrySample:
             [m, compression positive], where the game sends it, else None.
         surface: 0 road, 1 kerb / rumble strip, 2 off the road, where the game says so, else None.
 
-    The optional fields feed :mod:`p3dof.effects` only; recordings (CSV) keep the motion fields.
+    The optional fields feed :mod:`p3dof.effects` only; recordings keep them in the optional
+    columns :data:`EXTRA_COLUMNS` (an empty cell where the game did not send the field).
     """
 
     t: float
@@ -99,6 +101,12 @@ CSV_COLUMNS = (
     "speed_mps",
     "state",
 )
+"""The columns every recording has (motion, in SI units and ISO 8855 car axes)."""
+
+EXTRA_COLUMNS = ("rpm", "gear", "susp_fl_m", "susp_fr_m", "susp_rl_m", "susp_rr_m", "surface")
+"""Optional recording columns: :attr:`TelemetrySample.rpm`, ``gear``, ``suspension`` (front left,
+front right, rear left, rear right; compression positive) and ``surface``. A recording without them
+(older files, other tools) reads with the fields None; an empty cell is None too."""
 
 
 LIMITS = {"t": 1e9, "accel": 500.0, "angular_velocity": 100.0, "orientation": 1e4, "speed": 1000.0}
