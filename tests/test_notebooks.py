@@ -8,7 +8,7 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
-FIGURES = {"workspace_analysis.ipynb": 3, "solver_comparison.ipynb": 1}
+FIGURES = {"workspace_analysis.ipynb": 4, "solver_comparison.ipynb": 1}
 """Figures each notebook must embed when executed (inline backend)."""
 
 

@@ -180,6 +180,7 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "solvers": 4,
     "solving": 4,
     "dynamics": 4,
+    "design": 4,
     "telemetry": 5,
     "cueing": 5,
     "cueing_mpc": 5,

@@ -348,7 +348,9 @@ def test_status_stream_and_controls_on_loopback(live):
     assert code == 400
     code, body = _http("POST", live.base() + "/api/profile", json={})
     assert code == 200 and body["path"].endswith("tuned.toml")
-    assert load_profile(body["path"]).heave.gain == pytest.approx(0.5 * load_profile().heave.gain)  # master 0.5 folded in
+    assert load_profile(body["path"]).heave.gain == pytest.approx(
+        0.5 * load_profile().heave.gain
+    )  # master 0.5 folded in
     code, body = _http("POST", live.base() + "/api/estop", json={})
     assert code == 200 and body["controls"]["estop"]
     code, body = _http("POST", live.base() + "/api/resume", json={})

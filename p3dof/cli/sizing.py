@@ -8,9 +8,9 @@ import sys
 from typing import Any
 
 from ..exceptions import OutputError
-from ._common import EXIT_OK, add_rig_arg, positive, ranged, rig_from_args
+from ._common import EXIT_OK, add_rig_arg, positive, ranged, rig_from_args, say
 
-__all__ = ["add_parsers", "cmd_size"]
+__all__ = ["add_parsers", "cmd_design", "cmd_size"]
 
 
 def cmd_size(args: argparse.Namespace) -> int:
@@ -55,6 +55,157 @@ def cmd_size(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _bounds(args: argparse.Namespace, g: Any) -> Any:
+    import math
+
+    from ..design import Bounds
+
+    def pair(flag: str, value: float, scale: float) -> tuple[float, float]:
+        given = getattr(args, flag)
+        if given is None:
+            return (value * (1 - args.spread), value * (1 + args.spread)) if flag != "limit_deg" else (value, value)
+        lo, hi = sorted(given)
+        return lo * scale, hi * scale
+
+    return Bounds(
+        R=pair("R_mm", g.R, 1e-3),
+        r=pair("r_mm", g.r, 1e-3),
+        l1=pair("l1_mm", g.l1, 1e-3),
+        l2=pair("l2_mm", g.l2, 1e-3),
+        motor_limit=pair("limit_deg", g.motor_limit, math.radians(1.0)),
+    )
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    """Sweep the geometry for the chosen objectives; Pareto plot, candidates and rig files."""
+    import csv
+    import math
+
+    from ..design import OBJECTIVES, plot_pareto, rig_text, sweep
+    from ..exceptions import InvalidInputError
+    from ..outputs import check_output_dir
+
+    out = check_output_dir(args.out)
+    rig = rig_from_args(args)
+    objectives = tuple(o.strip() for o in args.objectives.split(",") if o.strip())
+    bad = [o for o in objectives if o not in OBJECTIVES]
+    if bad or not objectives:
+        raise InvalidInputError("--objectives", args.objectives, f"choose from {', '.join(OBJECTIVES)}")
+    bounds = _bounds(args, rig.geometry)
+    payload = rig.payload.mass_kg if args.payload_kg is None else args.payload_kg
+    com = rig.payload.com_height_m if args.com_height_m is None else args.com_height_m
+    bar = None
+    if sys.stderr.isatty() and not args.json:
+        from tqdm import tqdm
+
+        bar = tqdm(total=args.candidates, desc="design", unit="rig", file=sys.stderr)
+
+    def progress(i: int, n: int) -> None:
+        if bar is not None:
+            bar.update(1)
+        elif not args.json and (i == n or i % 500 == 0):
+            say(f"design: {i}/{n} candidates")
+
+    try:
+        res = sweep(
+            bounds,
+            args.candidates,
+            args.seed,
+            objectives,
+            payload,
+            com,
+            args.task_heave_mm * 1e-3,
+            math.radians(args.task_tilt_deg),
+            reference=rig.geometry,
+            progress=progress,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    files = [plot_pareto(res, out / "pareto.png")]
+    path = out / "candidates.csv"
+    try:
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["R_mm", "r_mm", "l1_mm", "l2_mm", "motor_limit_deg", *OBJECTIVES, "feasible", "pareto"])
+            for i, x in enumerate(res.x):
+                w.writerow(
+                    [
+                        f"{x[0] * 1e3:.3f}",
+                        f"{x[1] * 1e3:.3f}",
+                        f"{x[2] * 1e3:.3f}",
+                        f"{x[3] * 1e3:.3f}",
+                        f"{math.degrees(x[4]):.3f}",
+                        *(f"{res.values[o][i]:.6g}" for o in OBJECTIVES),
+                        int(res.feasible[i]),
+                        int(res.pareto[i]),
+                    ]
+                )
+        files.append(path)
+        best = []
+        for rank, i in enumerate(res.ranked[: args.best], start=1):
+            g = res.geometry(i)
+            summary = ", ".join(f"{o} {res.values[o][i]:.4g}" for o in objectives)
+            p = out / f"candidate-{rank}.toml"
+            p.write_text(rig_text(g, f"p3dof design candidate {rank}", f"p3dof design, Pareto rank {rank}: {summary}"))
+            files.append(p)
+            best.append((rank, i, g, p))
+    except OSError as e:
+        raise OutputError(f"cannot write in {out}: {e.strerror or e}") from None
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "candidates": len(res.x),
+                    "feasible": int(res.feasible.sum()),
+                    "pareto": int(res.pareto.sum()),
+                    "objectives": list(objectives),
+                    "reference": res.reference,
+                    "best": [
+                        {
+                            "rank": r,
+                            "file": str(p),
+                            "R_mm": g.R * 1e3,
+                            "r_mm": g.r * 1e3,
+                            "l1_mm": g.l1 * 1e3,
+                            "l2_mm": g.l2 * 1e3,
+                            "motor_limit_deg": math.degrees(g.motor_limit),
+                            **{o: float(res.values[o][i]) for o in OBJECTIVES},
+                        }
+                        for r, i, g, p in best
+                    ],
+                    "files": [str(f) for f in files],
+                },
+                indent=2,
+                default=float,
+            )
+        )
+        return EXIT_OK
+    print(
+        f"p3dof design: {len(res.x)} candidates around {rig.name} ({int(res.feasible.sum())} reach the task grid of"
+        f" +/-{args.task_heave_mm:g} mm heave and +/-{args.task_tilt_deg:g} deg roll/pitch), {int(res.pareto.sum())} on"
+        f" the Pareto front over {', '.join(objectives)}; payload {payload:g} kg"
+    )
+    head = "  rank  R_mm    r_mm    l1_mm   l2_mm   limit  " + "  ".join(f"{o:>12}" for o in objectives)
+    print(head)
+    ref = res.reference
+    if ref:
+        g = rig.geometry
+        print(
+            f"  this  {g.R * 1e3:6.1f}  {g.r * 1e3:6.1f}  {g.l1 * 1e3:6.1f}  {g.l2 * 1e3:6.1f}  {math.degrees(g.motor_limit):5.1f}  "
+            + "  ".join(f"{ref.get(o, math.nan):12.4g}" for o in objectives)
+        )
+    for r, i, g, _ in best:
+        print(
+            f"  {r:<4}  {g.R * 1e3:6.1f}  {g.r * 1e3:6.1f}  {g.l1 * 1e3:6.1f}  {g.l2 * 1e3:6.1f}  {math.degrees(g.motor_limit):5.1f}  "
+            + "  ".join(f"{res.values[o][i]:12.4g}" for o in objectives)
+        )
+    print("  (maximised: heave_mm, roll_deg, pitch_deg; minimised: dexterity, torque_Nm, parasitic_mm)")
+    for f in files:
+        print(f"wrote {f}")
+    return EXIT_OK
+
+
 def add_parsers(sub: Any) -> None:
     p = sub.add_parser(
         "size",
@@ -79,3 +230,37 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     add_rig_arg(p)
     p.set_defaults(func=cmd_size)
+
+    p = sub.add_parser(
+        "design",
+        help="sweep the geometry (R, r, l1, l2, motor limit) for workspace, dexterity, torque and parasitic motion;"
+        " Pareto plot and candidate rig files",
+    )
+    for flag, what in (("R-mm", "base radius"), ("r-mm", "plate radius"), ("l1-mm", "crank"), ("l2-mm", "rod")):
+        p.add_argument(
+            f"--{flag}",
+            type=float,
+            nargs=2,
+            metavar=("LO", "HI"),
+            help=f"{what} bounds [mm] (default: the rig's +/- spread)",
+        )
+    p.add_argument(
+        "--limit-deg", type=float, nargs=2, metavar=("LO", "HI"), help="motor limit bounds [deg] (default: the rig's)"
+    )
+    p.add_argument("--spread", type=ranged(0.0, 0.9, ""), default=0.2, help="default bounds: +/- this share (0.2)")
+    p.add_argument("--candidates", type=int, default=2000, metavar="N", help="geometries to try (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sample (reproducible; default 0)")
+    p.add_argument(
+        "--objectives",
+        default="heave_mm,roll_deg,pitch_deg,dexterity,torque_Nm,parasitic_mm",
+        help="comma list of heave_mm, roll_deg, pitch_deg, dexterity, torque_Nm, parasitic_mm (default: all)",
+    )
+    p.add_argument("--task-heave-mm", type=ranged(0.0, 500.0, "mm"), default=20.0, help="task grid heave (+/-, 20)")
+    p.add_argument("--task-tilt-deg", type=ranged(0.0, 60.0, "deg"), default=6.0, help="task grid roll/pitch (+/-, 6)")
+    p.add_argument("--payload-kg", type=ranged(0.0, 1000.0, "kg"), metavar="KG", help="default: the rig's [payload]")
+    p.add_argument("--com-height-m", type=ranged(-1.0, 3.0, "m"), metavar="M", help="default: the rig's [payload]")
+    p.add_argument("--best", type=int, default=5, metavar="K", help="rig files for the K best of the front (5)")
+    p.add_argument("--out", required=True, metavar="DIR", help="pareto.png, candidates.csv, candidate-K.toml")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_rig_arg(p)
+    p.set_defaults(func=cmd_design)
