@@ -114,6 +114,8 @@ def evaluate(samples: list[Any], profile: Profile, rig: Any, margin: float = 0.1
 
     pipe = Pipeline(ReplaySource(samples, "tune"), profile=profile, platform=Platform(rig.geometry), limits=rig.limits)
     rep = pipe.run_offline(progress=False)
+    if rep.summary.interrupted:  # Ctrl-C / SIGTERM inside a run: the search stops, nothing is written
+        raise KeyboardInterrupt
     q = assess_report(rep, pipe.platform)
     near_edge = np.abs(rep.commanded).max(axis=1) > (1.0 - margin) * rig.geometry.motor_limit
     over = float(near_edge[rep.active].mean()) if rep.active.any() else 0.0

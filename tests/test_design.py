@@ -118,8 +118,10 @@ def test_p3dof_design_writes_a_pareto_plot_and_rig_files(tmp_path):
     assert d["candidates"] == 64 and 250 <= d["best"][0]["R_mm"] <= 300
     for bad, match in (
         (["--objectives", "beauty"], "choose from"),
-        (["--R-mm", "300", "-5"], "bounds"),
-        (["--candidates", "1"], "at least 2"),
+        (["--R-mm", "300", "-5"], "bounds must be finite"),
+        (["--limit-deg", "10", "120"], "(0, 90] deg"),
+        (["--candidates", "1"], "not in 2..1000000"),
+        (["--best", "-1"], "not in 0..1000"),
         (["--task-tilt-deg", "99"], "must be in"),
     ):
         b = subprocess.run([*cmd, "--out", str(tmp_path / "b"), *bad], capture_output=True, text=True, timeout=120)

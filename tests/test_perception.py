@@ -211,3 +211,22 @@ def test_tune_the_mpc_weights(tmp_path):
     assert r.returncode == 0, r.stderr
     assert out.read_text().startswith("# tuned by `p3dof tune sample --algorithm mpc`")
     assert load_profile(out).algorithm == "mpc"
+
+
+def test_sigterm_during_tune_stops_it_and_writes_nothing(tmp_path):
+    """A signal that lands inside one of the search's runs (the pipeline ends a run cleanly on
+    Ctrl-C / SIGTERM) must stop the search, not let it go on with a truncated run's score."""
+    import signal
+    import time
+
+    out = tmp_path / "t.toml"
+    cmd = [sys.executable, "-m", "p3dof", "tune", "sample", "--algorithm", "mpc", "--duration", "20", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    seen = ""
+    deadline = time.monotonic() + 240
+    while "run 1/" not in seen and time.monotonic() < deadline:
+        seen += proc.stderr.readline()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, seen + err
+    assert "Traceback" not in err and not out.exists()

@@ -8,7 +8,7 @@ import sys
 from typing import Any
 
 from ..exceptions import OutputError
-from ._common import EXIT_OK, add_rig_arg, positive, ranged, rig_from_args, say
+from ._common import EXIT_OK, add_rig_arg, integer, positive, ranged, rig_from_args, say
 
 __all__ = ["add_parsers", "cmd_design", "cmd_size"]
 
@@ -48,6 +48,12 @@ def cmd_size(args: argparse.Namespace) -> int:
         print(json.dumps(tr.as_dict(), indent=2, default=float))
         return EXIT_OK
     print(f"p3dof size: {args.recording} ({rep.t[-1] - rep.t[0]:.1f} s) on {rig.name}")
+    tel = rep.summary.telemetry
+    if tel.get("rejected"):
+        rej = ", ".join(f"{k} {v}" for k, v in tel["rejected"].items())
+        print(f"telemetry: {tel['accepted']} samples accepted, rejected: {rej}")
+    if rep.summary.interrupted:
+        print("stopped by a signal: the report covers the session up to then")
     for line in tr.lines():
         print(line)
     for f in files:
@@ -59,12 +65,18 @@ def _bounds(args: argparse.Namespace, g: Any) -> Any:
     import math
 
     from ..design import Bounds
+    from ..exceptions import InvalidInputError
 
     def pair(flag: str, value: float, scale: float) -> tuple[float, float]:
         given = getattr(args, flag)
         if given is None:
             return (value * (1 - args.spread), value * (1 + args.spread)) if flag != "limit_deg" else (value, value)
         lo, hi = sorted(given)
+        name = "--" + flag.replace("_", "-")
+        top = 90.0 if flag == "limit_deg" else 1e5
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo > 0 and hi <= top):
+            unit = "deg" if flag == "limit_deg" else "mm"
+            raise InvalidInputError(name, given, f"bounds must be finite, in (0, {top:g}] {unit}")
         return lo * scale, hi * scale
 
     return Bounds(
@@ -248,7 +260,9 @@ def add_parsers(sub: Any) -> None:
         "--limit-deg", type=float, nargs=2, metavar=("LO", "HI"), help="motor limit bounds [deg] (default: the rig's)"
     )
     p.add_argument("--spread", type=ranged(0.0, 0.9, ""), default=0.2, help="default bounds: +/- this share (0.2)")
-    p.add_argument("--candidates", type=int, default=2000, metavar="N", help="geometries to try (default 2000)")
+    p.add_argument(
+        "--candidates", type=integer(2, 1_000_000), default=2000, metavar="N", help="geometries to try (default 2000)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the sample (reproducible; default 0)")
     p.add_argument(
         "--objectives",
@@ -259,7 +273,9 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--task-tilt-deg", type=ranged(0.0, 60.0, "deg"), default=6.0, help="task grid roll/pitch (+/-, 6)")
     p.add_argument("--payload-kg", type=ranged(0.0, 1000.0, "kg"), metavar="KG", help="default: the rig's [payload]")
     p.add_argument("--com-height-m", type=ranged(-1.0, 3.0, "m"), metavar="M", help="default: the rig's [payload]")
-    p.add_argument("--best", type=int, default=5, metavar="K", help="rig files for the K best of the front (5)")
+    p.add_argument(
+        "--best", type=integer(0, 1000), default=5, metavar="K", help="rig files for the K best of the front (5)"
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="pareto.png, candidates.csv, candidate-K.toml")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_rig_arg(p)
