@@ -115,10 +115,11 @@ def holding_torques(
     (``com_height_m`` above the seat pan + the seat pan's height). The payload only: no link masses.
     NaN rows where a pose is out of reach."""
     from .description import SEAT_HEIGHT
+    from .workspace import jacobians
 
     poses = np.atleast_2d(np.asarray(poses, float))
     if J is None:
-        J = _jacobians(platform, poses)
+        J = jacobians(platform, poses)
     c = com_height_m + SEAT_HEIGHT
     r, pt = poses[:, 1], poses[:, 2]
     grad = np.stack([np.ones(len(poses)), -c * np.sin(r) * np.cos(pt), -c * np.cos(r) * np.sin(pt)], 1)
@@ -127,17 +128,6 @@ def holding_torques(
     if ok.any():
         out[ok] = payload_kg * GRAVITY * np.linalg.solve(np.transpose(J[ok], (0, 2, 1)), grad[ok][:, :, None])[:, :, 0]
     return out
-
-
-def _jacobians(p: Platform, grid: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    J = np.empty((len(grid), 3, 3))
-    for j in range(3):
-        d = np.zeros(3)
-        d[j] = eps
-        plus = p.inverse_batch(*(grid + d).T, knees=False).motor_angles
-        minus = p.inverse_batch(*(grid - d).T, knees=False).motor_angles
-        J[:, :, j] = (plus - minus) / (2 * eps)
-    return J
 
 
 def evaluate_candidate(
@@ -149,7 +139,7 @@ def evaluate_candidate(
 ) -> dict[str, float]:
     """The objectives of one geometry (:data:`OBJECTIVES`), NaN where it cannot reach the task
     grid (then ``feasible`` is 0). ``com_height_m``: the payload's centre of mass above the seat pan."""
-    from .workspace import ray_edge
+    from .workspace import jacobians, ray_edge
 
     p = Platform(geometry)
     out: dict[str, float] = {}
@@ -167,7 +157,7 @@ def evaluate_candidate(
     if not feasible:
         out.update(dexterity=math.nan, torque_Nm=math.nan, parasitic_mm=math.nan)
         return out
-    J = _jacobians(p, grid)
+    J = jacobians(p, grid)
     if not np.isfinite(J).all():
         out.update(feasible=0.0, dexterity=math.nan, torque_Nm=math.nan, parasitic_mm=math.nan)
         return out

@@ -235,9 +235,9 @@ def assess_torque(
     step_rate = np.abs(traj["omega"]) * steps_per_rad
     # the payload alone at each pose (no motion): what lower gains could never take away
     static = np.zeros(3)
-    if ok.any():
+    if ok.any():  # at the 25 most demanding ticks and every 10th one
         idx = np.flatnonzero(ok)
-        pick = idx[np.argsort(-demand[idx].max(axis=1))[: min(25, len(idx))]]
+        pick = np.union1d(idx[np.argsort(-demand[idx].max(axis=1))[:25]], idx[::10])
         for i in pick:
             hold = np.abs(dyn.holding_torques(traj["theta"][i])) / (
                 gear * np.where(gear == 1.0, 1.0, motor.gearbox_efficiency)
@@ -341,11 +341,10 @@ def _fixes(
         out.append(
             f"lower cueing gains will not do: holding the payload still takes {static_share:.0%} of the peak torque"
         )
-    else:
+    else:  # the motion part scales with the gains, the payload's weight does not (approximately)
+        st = np.array([m.static_Nm for m in rep.motors])
         for s in (0.8, 0.6, 0.5, 0.4, 0.3):
-            # the motion part scales with the gains, the payload's weight does not (approximately)
-            st = np.array([m.static_Nm for m in rep.motors])
-            if worst_margin(gear, motor) < MARGIN_OK and _scaled_ok(d, avail, st, s):
+            if _scaled_ok(d, avail, st, s):
                 out.append(f"or the cueing gains at ~{s:.0%} (live intensity, or the profile's gains)")
                 break
     return out

@@ -24,6 +24,7 @@ __all__ = [
     "extents",
     "heave_range_vs_tilt",
     "jacobian_grid",
+    "jacobians",
     "motor_rates_at",
     "plot_workspace",
     "ray_edge",
@@ -165,6 +166,20 @@ def heave_range_vs_tilt(
     return tilt, np.where(inside, -down, np.nan), np.where(inside, up, np.nan)
 
 
+def jacobians(platform: Platform, poses: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Motor Jacobians d(motor)/d(heave, roll, pitch) at poses (N, 3), (N, 3, 3), by central
+    differences of the vectorised closed form; NaN where a pose (or its neighbourhood) is out of reach."""
+    poses = np.atleast_2d(np.asarray(poses, float))
+    J = np.empty((len(poses), 3, 3))
+    for j in range(3):
+        d = np.zeros(3)
+        d[j] = eps
+        plus = platform.inverse_batch(*(poses + d).T, knees=False).motor_angles
+        minus = platform.inverse_batch(*(poses - d).T, knees=False).motor_angles
+        J[:, :, j] = (plus - minus) / (2 * eps)
+    return J
+
+
 def jacobian_grid(
     platform: Platform | None = None,
     heave: float = 0.0,
@@ -181,13 +196,7 @@ def jacobian_grid(
     a = np.linspace(-max_angle, max_angle, n)
     R, Pt = np.meshgrid(a, a)
     base = np.stack([np.full(R.size, heave), R.ravel(), Pt.ravel()], 1)
-    J = np.empty((R.size, 3, 3))
-    for j in range(3):
-        d = np.zeros(3)
-        d[j] = eps
-        plus = p.inverse_batch(*(base + d).T, knees=False).motor_angles
-        minus = p.inverse_batch(*(base - d).T, knees=False).motor_angles
-        J[:, :, j] = (plus - minus) / (2 * eps)
+    J = jacobians(p, base, eps)
     ok = np.isfinite(J).all(axis=(1, 2))
     cond = np.full(R.size, np.nan)
     cond[ok] = np.linalg.cond(J[ok])

@@ -129,3 +129,24 @@ def test_p3dof_size_on_the_bundled_session(tmp_path):
         assert b.returncode != 0 and match in b.stderr and "Traceback" not in b.stderr
     b = subprocess.run([sys.executable, "-m", "p3dof", "size", "forza://:5300"], capture_output=True, text=True)
     assert b.returncode != 0 and "must be a recording" in b.stderr
+
+
+def test_when_the_motion_overloads_the_motor_lower_gains_are_proposed():
+    """An empty seat shaken hard: the static share is small, so the report proposes lower cueing
+    gains (and a gearbox), and the gain it names does bring the margin to OK."""
+    from p3dof.torque import _scaled_ok
+
+    dyn = PlatformDynamics(payload_kg=0.0)  # an empty seat
+    t = np.arange(0.0, 2.0, 0.005)
+    theta = np.stack([0.3 * np.sin(2 * np.pi * 5.0 * t)] * 3, 1)  # heave shaken at 5 Hz
+    probe = assess_torque(t, theta, motor=_flat(1000.0), dynamics=dyn)
+    peak = max(m.peak_Nm for m in probe.motors)
+    static = max(m.static_Nm for m in probe.motors)
+    assert static < 0.5 * peak  # the motion, not the weight
+    rep = assess_torque(t, theta, motor=_flat(0.8 * peak), dynamics=dyn)
+    assert rep.verdict != "OK"
+    gains = [f for f in rep.fixes if "cueing gains at" in f]
+    assert gains, rep.fixes
+    s = float(re.search(r"at ~(\d+)%", gains[0]).group(1)) / 100
+    st = np.array([m.static_Nm for m in rep.motors])
+    assert _scaled_ok(rep.demand, rep.available, st, s) and not _scaled_ok(rep.demand, rep.available, st, 1.0)

@@ -218,12 +218,7 @@ def cmd_design(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def add_parsers(sub: Any) -> None:
-    p = sub.add_parser(
-        "size",
-        help="will the motors hold? torque demand of a recording's motion vs the motors' pull-out curve",
-    )
-    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+def _add_payload_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--payload-kg",
         type=ranged(0.0, 1000.0, "kg"),
@@ -236,6 +231,15 @@ def add_parsers(sub: Any) -> None:
         metavar="M",
         help="their centre of mass above the seat pan (default: the rig's [payload], 0.30)",
     )
+
+
+def add_parsers(sub: Any) -> None:
+    p = sub.add_parser(
+        "size",
+        help="will the motors hold? torque demand of a recording's motion vs the motors' pull-out curve",
+    )
+    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+    _add_payload_args(p)
     p.add_argument("--profile", metavar="FILE", help="cueing profile (default: the rig's, else bundled)")
     p.add_argument("--duration", type=positive, metavar="S", help="only the first S seconds")
     p.add_argument("--out", metavar="DIR", help="write torque.png and size.json here")
@@ -271,8 +275,7 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--task-heave-mm", type=ranged(0.0, 500.0, "mm"), default=20.0, help="task grid heave (+/-, 20)")
     p.add_argument("--task-tilt-deg", type=ranged(0.0, 60.0, "deg"), default=6.0, help="task grid roll/pitch (+/-, 6)")
-    p.add_argument("--payload-kg", type=ranged(0.0, 1000.0, "kg"), metavar="KG", help="default: the rig's [payload]")
-    p.add_argument("--com-height-m", type=ranged(-1.0, 3.0, "m"), metavar="M", help="default: the rig's [payload]")
+    _add_payload_args(p)
     p.add_argument(
         "--best", type=integer(0, 1000), default=5, metavar="K", help="rig files for the K best of the front (5)"
     )
