@@ -50,6 +50,8 @@ bench: $(STAMP)
 	$(VENV)/bin/p3dof bench --out bench-out
 	$(PY) benchmarks/bench_kinematics.py
 	$(PY) benchmarks/bench_models.py
+	$(PY) benchmarks/bench_cueing.py
+	$(PY) benchmarks/bench_dynamics.py
 	$(PY) -m solvers.benchmark
 
 # common commands without activating the venv

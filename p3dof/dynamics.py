@@ -218,6 +218,31 @@ class PlatformDynamics:
         """Static torques [N m] that hold the payload still at motor angles theta."""
         return self.torques(theta)
 
+    def holding_grid(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> np.ndarray:
+        """Static holding torques [N m] (N, 3) over poses (heave [m], roll, pitch [rad]; arrays of
+        N, scalars broadcast), links and payload included; NaN rows where a pose is out of reach."""
+        from .kinematics import Platform
+
+        sol = Platform(self.geometry).inverse_batch(heave, roll, pitch, knees=False)
+        out = np.full((len(sol), 3), np.nan)
+        for i in np.flatnonzero(sol.reachable):
+            try:
+                out[i] = self.holding_torques(sol.motor_angles[i])
+            except (AssemblyError, UnreachableError):
+                self._q = None
+        return out
+
+    def pose_trajectory(self, t: ArrayLike, poses: ArrayLike, smooth_s: float = 0.0) -> dict[str, np.ndarray]:
+        """:meth:`trajectory` for a pose trajectory (N, 3) (heave [m], roll, pitch [rad]) through
+        the closed-form IK; unreachable poses give ``ok`` False there."""
+        from .kinematics import Platform
+
+        P = np.asarray(poses, float)
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise InvalidInputError("poses", P.shape, "must be (N, 3): heave [m], roll, pitch [rad]")
+        sol = Platform(self.geometry).inverse_batch(P[:, 0], P[:, 1], P[:, 2], knees=False)
+        return self.trajectory(t, sol.motor_angles, smooth_s)
+
     def energy(self, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
         """(kinetic, potential) energy [J] of the tree at (q, q') (potential: 0 at z = 0)."""
         pin = self._pin

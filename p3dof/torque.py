@@ -116,6 +116,16 @@ class TorqueReport:
             out.append(
                 "  worst moments: " + "; ".join(f"t={t:.2f} s motor {n} ({mg * 100:+.0f} %)" for t, n, mg in self.worst)
             )
+        worst_static = max(m.static_Nm for m in self.motors)
+        if 0 < worst_static < self.motor.holding_torque:
+            # a hybrid stepper's torque vs rotor lag is ~T_hold sin(pi/2 * lag / full step)
+            lag = (360.0 / self.full_steps) * (2 / math.pi) * math.asin(worst_static / self.motor.holding_torque)
+            crank = lag / max(self.gear_ratios)
+            inc = self.motor.incremental_torque(self.microsteps)
+            out.append(
+                f"  stiffness: the static load makes the rotor lag its step by ~{lag:.2f} deg ({crank:.3f} deg at the"
+                f" crank); one 1/{self.microsteps} microstep takes {inc:.2f} N m of torque change"
+            )
         peak_rate = max(m.peak_step_rate for m in self.motors)
         if peak_rate > self.motor.max_step_rate:
             out.append(

@@ -164,3 +164,18 @@ def test_trajectory_torques_and_bad_input(dyn):
         PlatformDynamics(com_height_m=math.inf)
     with pytest.raises(p3dof.UnreachableError, match="motor"):
         dyn.torques([1.0, 0.0, 0.0])  # beyond the 45 deg motor limit
+
+
+def test_pose_trajectories_and_the_holding_grid(dyn):
+    t = np.arange(0, 1.0, 0.01)
+    poses = np.stack([0.02 * np.sin(2 * np.pi * t), 0.1 * np.sin(2 * np.pi * t), np.zeros_like(t)], 1)
+    out = dyn.pose_trajectory(t, poses)
+    plat = Platform()
+    want = plat.inverse_batch(poses[:, 0], poses[:, 1], poses[:, 2]).motor_angles
+    assert out["ok"].all()
+    np.testing.assert_allclose(out["torque"][10], dyn.torques(want[10], out["omega"][10], out["alpha"][10]), rtol=1e-9)
+    grid = dyn.holding_grid(np.array([0.0, 0.02, 0.5]), 0.0, np.array([0.0, 0.05, 0.0]))
+    np.testing.assert_allclose(grid[0], dyn.holding_torques(np.zeros(3)), rtol=1e-9)
+    assert np.isfinite(grid[1]).all() and np.isnan(grid[2]).all()  # 0.5 m of heave is out of reach
+    with pytest.raises(p3dof.InvalidInputError, match="poses"):
+        dyn.pose_trajectory(t, poses[:, :2])
