@@ -68,6 +68,11 @@ def _check_commands(py: Path, work: Path) -> None:
     p3 = str(bindir / "p3dof")
     s = json.loads(run(p3, "demo", "--duration", "5", "--out", "demo", "--json").stdout)
     assert s["limit_violations"] == 0 and (work / "demo" / "fig7_motor_angles.png").stat().st_size > 10_000
+    assert s["torque"]["verdict"] and (work / "demo" / "torque.png").exists()  # the dynamics from the wheel
+    sz = json.loads(run(p3, "size", "sample", "--duration", "3", "--json").stdout)
+    assert len(sz["motors"]) == 3
+    d = json.loads(run(p3, "design", "--candidates", "16", "--best", "1", "--out", "design", "--json").stdout)
+    assert d["candidates"] == 16 and (work / "design" / "pareto.png").exists()
     urdf = run(p3, "urdf").stdout
     assert '<constraint name="loop2"' in urdf
     ws = json.loads(run(p3, "workspace", "--out", "ws", "--json").stdout)
