@@ -68,18 +68,21 @@ def test_version_mismatch_is_refused():
 
 def test_safety_layer_clamps_limits_and_rate():
     with Emulator("tcp") as emu, Device(emu.url, limits=MotorLimits(rate=1.0)) as dev:
+        start = time.monotonic()
         q = dev.send_setpoint([2.0, -2.0, 0.0])  # way beyond +-45 deg and a huge jump
         assert np.all(np.abs(q) <= math.pi / 4 + 1e-12)
         # even the first setpoint is rate-limited from the position the device reported
         assert np.max(np.abs(q)) <= 1.0 * 0.1 + dev.step_angle
         assert dev.stats.clamped_limit >= 1
-        t0 = time.monotonic()
-        prev = q
+        prev, prev_start = q, start
         for _ in range(20):
+            start = time.monotonic()
             q = dev.send_setpoint([0.7, -0.7, 0.7])
-            t1 = time.monotonic()
-            assert np.all(np.abs(q - prev) <= 1.0 * min(t1 - t0, 0.1) + 2 * dev.step_angle)
-            prev, t0 = q, t1
+            end = time.monotonic()
+            # the layer's own clock read lies inside each call: the interval it allowed is at most
+            # from the previous call's start to this one's end (a busy machine cannot fail this)
+            assert np.all(np.abs(q - prev) <= 1.0 * min(end - prev_start, 0.1) + 2 * dev.step_angle)
+            prev, prev_start = q, start
             time.sleep(0.01)
         assert dev.stats.clamped_rate >= 10
         with pytest.raises(DeviceError, match="finite"):
