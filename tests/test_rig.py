@@ -129,6 +129,12 @@ def test_rig_init_check_show(tmp_path, capsys, monkeypatch):
     assert main(["rig", "check", str(f), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["valid"] and d["workspace"]["heave_up_mm"] > 60 and len(d["cueing_demand_peak_deg_s"]) == 3
+    # Table I on direct drive cannot hold 95 kg (~30 N m per motor); a 10:1 gear can
+    assert d["holding_verdict"].startswith("NOT ENOUGH") and min(d["holding_torque_at_home_Nm"]) > 25
+    geared = tmp_path / "geared.toml"
+    geared.write_text(f.read_text().replace("gear_ratio = 1.0 ", "gear_ratio = 10.0 ", 1))
+    assert main(["rig", "check", str(geared)]) == 0
+    assert "N m pull-out at standstill: ok" in capsys.readouterr().out
     monkeypatch.setenv("P3DOF_RIG", str(f))
     assert main(["rig", "show"]) == 0
     assert "my seat" in capsys.readouterr().out

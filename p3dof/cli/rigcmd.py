@@ -101,6 +101,7 @@ def cmd_rig_check(args: argparse.Namespace) -> int:
     peak, p99 = cueing_demand(rig)
     speeds = np.array([m.max_speed for m in rig.actuators.motors])
     ok = bool(np.all(peak <= speeds))
+    hold, hold_verdict = _holding_at_home(rig)
     if args.json:
         print(
             json.dumps(
@@ -113,6 +114,8 @@ def cmd_rig_check(args: argparse.Namespace) -> int:
                     "cueing_demand_p99_deg_s": np.degrees(p99).tolist(),
                     "max_speed_deg_s": np.degrees(speeds).tolist(),
                     "speed_ok": ok,
+                    "holding_torque_at_home_Nm": hold.tolist(),
+                    "holding_verdict": hold_verdict,
                 },
                 indent=2,
             )
@@ -133,7 +136,29 @@ def cmd_rig_check(args: argparse.Namespace) -> int:
             f"  motor {n + 1}: {math.degrees(peak[n]):6.1f} / {math.degrees(p99[n]):6.1f} deg/s "
             f"vs {math.degrees(speeds[n]):6.1f} deg/s  {verdict}"
         )
+    mo, pl = rig.motor, rig.payload
+    print(
+        f"holding {pl.mass_kg:g} kg still at home (motor shaft, through the gear): "
+        + ", ".join(f"{t:.1f}" for t in hold)
+        + f" N m vs {mo.name}'s {mo.curve_torque[0]:g} N m pull-out at standstill: {hold_verdict}"
+        + ("" if hold_verdict == "ok" else " (p3dof size RECORDING for the whole session)")
+    )
     return EXIT_OK
+
+
+def _holding_at_home(rig: Any) -> tuple[np.ndarray, str]:
+    """Static motor-shaft torques [N m] that hold the rig's payload at home, and a verdict."""
+    from ..dynamics import PlatformDynamics
+
+    crank = np.abs(
+        PlatformDynamics(rig.geometry, rig.payload.mass_kg, rig.payload.com_height_m).holding_torques(np.zeros(3))
+    )
+    gear = np.array([m.gear_ratio for m in rig.actuators.motors])
+    shaft = crank / (gear * np.where(gear == 1.0, 1.0, rig.motor.gearbox_efficiency))
+    avail = rig.motor.curve_torque[0]
+    if shaft.max() <= 0.7 * avail:
+        return shaft, "ok"
+    return shaft, ("marginal" if shaft.max() <= avail else "NOT ENOUGH: it cannot hold the payload")
 
 
 def cmd_rig_show(args: argparse.Namespace) -> int:
