@@ -111,6 +111,7 @@ class PlatformDynamics:
         self._anchors = [(self.kin.frame_id(lp.predecessor), self.kin.frame_id(lp.successor)) for lp in self.kin.loops]
         self.seat_frame = self.kin.frame_id("seat")
         self._q: np.ndarray | None = None  # warm start of the assembly along a trajectory
+        self._G: np.ndarray | None = None  # and the velocity map there (a first-order predictor)
 
     # ------------------------------------------------------------------ kinematics
     def configuration(self, theta: ArrayLike, q0: np.ndarray | None = None) -> np.ndarray:
@@ -128,30 +129,33 @@ class PlatformDynamics:
                 raise UnreachableError(n + 1, "motor_limit", float(th[n]), lim)
         warm = q0
         if warm is None and self._q is not None and np.abs(self._q[self.motor_idx] - th).max() < 0.05:
-            warm = self._q  # along a trajectory: from the last assembly (a far one could switch modes)
+            # along a trajectory: from the last assembly (a far one could switch modes), moved to
+            # first order with the last velocity map, so one Gauss-Newton step closes the loops
+            warm = self._q if self._G is None else self._q + self._G @ (th - self._q[self.motor_idx])
         q = self.kin.assemble(th, warm)
-        self._q = q
+        self._q, self._G = q, None
         return q
 
     def _closure_terms(self, q: np.ndarray, v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """World-frame closure Jacobian (6, nv) and, with v, the drift J' v (6,)."""
+        """Without v: the world-frame closure Jacobian (6, nv). With v: the drift J' v (6,) (the
+        anchors' relative classical acceleration at q'' = 0)."""
         pin = self._pin
         m, d = self.model, self.data
         zero = np.zeros(m.nv)
         pin.forwardKinematics(m, d, q, zero if v is None else v, zero)
-        pin.computeJointJacobians(m, d, q)
-        pin.updateFramePlacements(m, d)
+        if v is None:
+            pin.computeJointJacobians(m, d, q)
+            pin.updateFramePlacements(m, d)
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         rows, drift = [], []
         for fa, fb in self._anchors:
-            ja = pin.getFrameJacobian(m, d, fa, lwa)[:3]
-            jb = pin.getFrameJacobian(m, d, fb, lwa)[:3]
-            rows.append(jb - ja)
-            if v is not None:
+            if v is None:
+                rows.append(pin.getFrameJacobian(m, d, fb, lwa)[:3] - pin.getFrameJacobian(m, d, fa, lwa)[:3])
+            else:
                 aa = pin.getFrameClassicalAcceleration(m, d, fa, lwa).linear
                 ab = pin.getFrameClassicalAcceleration(m, d, fb, lwa).linear
                 drift.append(ab - aa)
-        return np.vstack(rows), (np.concatenate(drift) if v is not None else np.zeros(0))
+        return (np.vstack(rows) if rows else np.zeros((0, m.nv))), (np.concatenate(drift) if drift else np.zeros(0))
 
     def state(
         self, theta: ArrayLike, dtheta: ArrayLike, ddtheta: ArrayLike, q0: np.ndarray | None = None
@@ -164,17 +168,18 @@ class PlatformDynamics:
         """
         q = self.configuration(theta, q0)
         dth, ddth = _finite("dtheta", dtheta), _finite("ddtheta", ddtheta)
-        J, _ = self._closure_terms(q, None)
+        J = self._closure_terms(q, None)[0]
         Jm, Jp = J[:, self.motor_idx], J[:, self.passive_idx]
         try:
             H = -np.linalg.solve(Jp, Jm)  # dp'/dtheta'
         except np.linalg.LinAlgError:
             raise AssemblyError("the passive joints are singular here (a leg straight?)") from None
-        if not np.isfinite(H).all() or np.linalg.cond(Jp) > 1e10:
+        if not np.isfinite(H).all() or np.abs(H).max() > 1e6:  # near-singular: velocities blow up
             raise AssemblyError("the passive joints are singular here (a leg straight?)")
         G = np.zeros((self.model.nv, 3))
         G[self.motor_idx] = np.eye(3)
         G[self.passive_idx] = H
+        self._G = G
         v = G @ dth
         _, drift = self._closure_terms(q, v)
         a = np.zeros(self.model.nv)
