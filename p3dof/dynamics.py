@@ -39,6 +39,7 @@ from numpy.typing import ArrayLike
 
 from .exceptions import AssemblyError, InvalidInputError, UnreachableError
 from .geometry import TABLE_I, PlatformGeometry
+from .signals import SMOOTH_S, smooth
 
 __all__ = ["DEFAULT_COM_HEIGHT_M", "DEFAULT_PAYLOAD_KG", "MotionState", "PlatformDynamics"]
 
@@ -256,13 +257,13 @@ class PlatformDynamics:
         return ke, pe
 
     # ------------------------------------------------------------------ trajectories
-    def trajectory(self, t: ArrayLike, theta: ArrayLike, smooth_s: float = 0.05) -> dict[str, np.ndarray]:
+    def trajectory(self, t: ArrayLike, theta: ArrayLike, smooth_s: float = SMOOTH_S) -> dict[str, np.ndarray]:
         """Motor torques along a sampled motor-angle trajectory.
 
         Rates and accelerations come from central differences of theta(t) after a centred moving
-        average over ``smooth_s`` (50 ms: about the mechanical bandwidth of a stepper carrying a
-        seat; a stepper's microstep staircase would otherwise give acceleration spikes of no
-        physical meaning; 0 turns it off).
+        average over ``smooth_s`` (:func:`p3dof.signals.smooth`, 50 ms as for the perception report:
+        a stepper's microstep staircase would otherwise give acceleration spikes of no physical
+        meaning; 0 turns it off).
 
         Args:
             t: (N,) times [s], increasing. theta: (N, 3) motor angles [rad].
@@ -280,13 +281,7 @@ class PlatformDynamics:
             raise InvalidInputError("trajectory", th.shape, "needs t (N,) and theta (N, 3) with N >= 3")
         if not np.isfinite(tt).all() or np.any(np.diff(tt) <= 0):
             raise InvalidInputError("t", "…", "times must be finite and increasing")
-        dt = float(np.median(np.diff(tt)))
-        sm = th.copy()
-        n = round(smooth_s / dt / 2) if smooth_s > 0 else 0
-        if n > 0:
-            k = np.ones(2 * n + 1) / (2 * n + 1)
-            pad = np.vstack([np.repeat(th[:1], n, 0), th, np.repeat(th[-1:], n, 0)])
-            sm = np.stack([np.convolve(pad[:, j], k, mode="valid") for j in range(3)], 1)
+        sm = smooth(th, smooth_s, float(np.median(np.diff(tt)))) if smooth_s > 0 else th.copy()
         omega = np.gradient(sm, tt, axis=0)
         alpha = np.gradient(omega, tt, axis=0)
         tau = np.full_like(th, np.nan)

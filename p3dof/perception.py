@@ -41,6 +41,7 @@ import numpy as np
 
 from .cueing import TransferFunction
 from .exceptions import P3dofError
+from .signals import SMOOTH_S, smooth
 
 __all__ = [
     "CHANNELS",
@@ -239,25 +240,6 @@ def _delay(car: np.ndarray, seat: np.ndarray, dt: float, max_lag_s: float = 2.0)
         if c > best:
             best, best_lag = c, lag
     return best_lag * dt
-
-
-SMOOTH_S = 0.05
-"""Window [s] of the centred moving average over the actual motor angles before they are
-differentiated: a stepper's microstep staircase would otherwise read as rate spikes the mechanics
-never pass on (50 ms: a first null at 20 Hz, flat below ~5 Hz)."""
-
-
-def smooth(x: np.ndarray, window_s: float, dt: float) -> np.ndarray:
-    """Centred moving average of ``x`` (N, ...) over ``window_s`` (edges: the available samples)."""
-    w = max(1, round(window_s / dt))
-    if w <= 1 or len(x) < 2:
-        return np.asarray(x, float)
-    h = w // 2
-    c = np.cumsum(np.concatenate([np.zeros((1, *x.shape[1:])), x]), axis=0)
-    i = np.arange(len(x))
-    lo, hi = np.maximum(0, i - h), np.minimum(len(x), i + h + 1)
-    out: np.ndarray = (c[hi] - c[lo]) / (hi - lo).reshape(-1, *([1] * (x.ndim - 1)))
-    return out
 
 
 def channel_quality(car: np.ndarray, seat: np.ndarray, threshold: float, dt: float, unit: str) -> ChannelQuality:

@@ -72,6 +72,24 @@ class SimulatedMotors(Sink):
         self.settings = settings or StepperSettings()
         self.bank = StepperBank(self.settings)
 
+    @classmethod
+    def for_rig(cls, rig: Any) -> SimulatedMotors:
+        """The model of a rig read from a file: its slowest motor's speed and acceleration, its
+        steps and gear. The built-in rig (no file) keeps the paper-like model, slower than the
+        command limits (the paper's steppers could not follow fast motion)."""
+        if rig.path is None:
+            return cls()
+        m = rig.actuators[0]
+        return cls(
+            StepperSettings(
+                m.full_steps_per_rev,
+                m.microsteps,
+                min(a.max_speed for a in rig.actuators.motors),
+                min(a.max_accel for a in rig.actuators.motors),
+                m.gear_ratio,
+            )
+        )
+
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray:
         if self.estopped:
             return self.bank.angles  # held

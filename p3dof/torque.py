@@ -26,7 +26,16 @@ from .actuators import Actuators, MotorSpec
 from .dynamics import PlatformDynamics
 from .geometry import PlatformGeometry
 
-__all__ = ["GEAR_RATIOS", "MARGIN_OK", "MotorVerdict", "TorqueReport", "assess_torque", "plot_torque", "shaft_demand"]
+__all__ = [
+    "GEAR_RATIOS",
+    "MARGIN_OK",
+    "MotorVerdict",
+    "TorqueReport",
+    "assess_run",
+    "assess_torque",
+    "plot_torque",
+    "shaft_demand",
+]
 
 MARGIN_OK = 0.30
 """A motor with at least this share of its pull-out torque left throughout is ``OK``."""
@@ -249,11 +258,11 @@ def assess_torque(
         idx = np.flatnonzero(ok)
         pick = np.union1d(idx[np.argsort(-demand[idx].max(axis=1))[:25]], idx[::10])
         for i in pick:
-            hold = np.abs(dyn.holding_torques(traj["theta"][i])) / (
-                gear * np.where(gear == 1.0, 1.0, motor.gearbox_efficiency)
-            )
+            zero = np.zeros((1, 3))
+            hold = shaft_demand(dyn.holding_torques(traj["theta"][i])[None], zero, zero, gear, motor)[0][0]
             static = np.maximum(static, hold)
     motors = []
+    dt = float(np.median(np.diff(tt)))
     for n in range(3):
         d, mg = demand[ok, n], margin[ok, n]
         if len(d) == 0:
@@ -263,7 +272,6 @@ def assess_torque(
         over = np.zeros(len(tt), bool)
         over[ok] = mg < 0
         ev = _events(tt, over)
-        dt = float(np.median(np.diff(tt)))
         motors.append(
             MotorVerdict(
                 peak_Nm=float(d.max()),
@@ -303,6 +311,23 @@ def assess_torque(
                 break
         rep.fixes = _fixes(rep, traj, ok, gear, motor)
     return rep
+
+
+def assess_run(
+    report: Any, rig: Any, payload_kg: float | None = None, com_height_m: float | None = None
+) -> TorqueReport:
+    """:func:`assess_torque` of a run (:class:`p3dof.pipeline.RunReport`: its actual angles, the
+    ticks telemetry drove) on a :class:`p3dof.rig.Rig`, with the rig's ``[payload]`` unless given."""
+    return assess_torque(
+        report.t,
+        report.actual,
+        rig.geometry,
+        rig.actuators,
+        rig.motor,
+        rig.payload.mass_kg if payload_kg is None else payload_kg,
+        rig.payload.com_height_m if com_height_m is None else com_height_m,
+        active=report.active,
+    )
 
 
 def _fixes(

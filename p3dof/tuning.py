@@ -64,8 +64,11 @@ ALGORITHMS = {"classical": PARAMETERS, "mpc": MPC_PARAMETERS}
 _LOG = {n for n in MPC_PARAMETERS if ".weight_" in n}
 
 
+_ALL = {**PARAMETERS, **MPC_PARAMETERS}
+
+
 def _table(names: tuple[str, ...]) -> dict[str, tuple[str, str, float, float]]:
-    return {n: {**PARAMETERS, **MPC_PARAMETERS}[n] for n in names}
+    return {n: _ALL[n] for n in names}
 
 
 def _to_value(name: str, u: float, lo: float, hi: float) -> float:
@@ -110,9 +113,16 @@ def evaluate(samples: list[Any], profile: Profile, rig: Any, margin: float = 0.1
     from .kinematics import Platform
     from .perception import assess_report
     from .pipeline import Pipeline
+    from .sinks import SimulatedMotors
     from .telemetry import ReplaySource
 
-    pipe = Pipeline(ReplaySource(samples, "tune"), profile=profile, platform=Platform(rig.geometry), limits=rig.limits)
+    pipe = Pipeline(
+        ReplaySource(samples, "tune"),
+        SimulatedMotors.for_rig(rig),  # the same motor model as `assess` with this rig
+        profile=profile,
+        platform=Platform(rig.geometry),
+        limits=rig.limits,
+    )
     rep = pipe.run_offline(progress=False)
     if rep.summary.interrupted:  # Ctrl-C / SIGTERM inside a run: the search stops, nothing is written
         raise KeyboardInterrupt

@@ -154,6 +154,9 @@ def test_trajectory_torques_and_bad_input(dyn):
     out = dyn.trajectory(t, bad, smooth_s=0.0)
     # the bad sample and the derivatives that touch it (two either side) are marked, the rest run
     assert not out["ok"][48:53].any() and out["ok"].sum() == 95 and np.isnan(out["torque"][48:53]).all()
+    # with the 50 ms smoothing the bad sample stays local too (its window, then the derivatives)
+    out = dyn.trajectory(t, bad)
+    assert not out["ok"][46:55].any() and out["ok"].sum() == 91
     with pytest.raises(p3dof.InvalidInputError, match="finite"):
         dyn.torques([0.0, math.nan, 0.0])
     with pytest.raises(p3dof.InvalidInputError, match="increasing"):

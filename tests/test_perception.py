@@ -19,8 +19,8 @@ from p3dof.perception import (
     channel_quality,
     otolith,
     seat_signals,
-    smooth,
 )
+from p3dof.signals import smooth
 
 G = 9.80665
 
@@ -120,6 +120,7 @@ def test_demo_and_assess_print_the_report_and_draw_it(tmp_path):
     assert "p3dof assess summary" in r.stdout and "cueing quality" in r.stdout and "score" in r.stdout
     assert "time in the soft-limit zone" in r.stdout and "saturated" not in r.stdout
     assert (tmp_path / "perception.png").stat().st_size > 20_000
+    assert "motor torque (34HS59-5004D" in r.stdout and (tmp_path / "torque.png").stat().st_size > 20_000
     j = subprocess.run(
         [sys.executable, "-m", "p3dof", "assess", "sample", "--duration", "12", "--json"],
         capture_output=True,
@@ -131,6 +132,7 @@ def test_demo_and_assess_print_the_report_and_draw_it(tmp_path):
     assert set(ch) == {"longitudinal", "lateral", "vertical", "roll_rate", "pitch_rate"}
     assert -2 <= d["perception"]["score"] <= 1 and ch["lateral"]["correlation"] > 0.3  # the seat follows the car
     assert d["soft_limit_ticks"] >= d["beyond_edge_ticks"] >= 0
+    assert d["torque"]["verdict"] in ("OK", "marginal", "will miss steps") and len(d["torque"]["motors"]) == 3
     for bad, match in (("forza://:5300", "must be a recording"), (str(tmp_path / "none.csv"), "no such")):
         b = subprocess.run([sys.executable, "-m", "p3dof", "assess", bad], capture_output=True, text=True, timeout=60)
         assert b.returncode != 0 and match in b.stderr and "Traceback" not in b.stderr

@@ -169,6 +169,7 @@ LAYER = {  # lower number = lower layer; a module may import its own layer or lo
     "actuators": 1,
     "geometry": 1,
     "values": 1,
+    "signals": 1,
     "limits": 1,
     "paper": 2,
     "kinematics": 2,

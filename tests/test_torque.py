@@ -150,3 +150,23 @@ def test_when_the_motion_overloads_the_motor_lower_gains_are_proposed():
     s = float(re.search(r"at ~(\d+)%", gains[0]).group(1)) / 100
     st = np.array([m.static_Nm for m in rep.motors])
     assert _scaled_ok(rep.demand, rep.available, st, s) and not _scaled_ok(rep.demand, rep.available, st, 1.0)
+
+
+def test_run_out_reports_the_torque_of_a_live_session(tmp_path):
+    """`p3dof run --out` on the wall clock (a recording replayed live) ends with the torque report
+    and writes torque.png, like demo and assess."""
+    from p3dof.telemetry.replay import SAMPLE_PATH, read_recording, write_recording
+
+    rec = tmp_path / "lap.csv"
+    write_recording(rec, read_recording(SAMPLE_PATH)[0][:250])  # 2.5 s
+    out = tmp_path / "run"
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "run", "--source", f"file://{rec}", "--out", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["torque"]["payload_kg"] == 95 and len(d["torque"]["motors"]) == 3
+    assert (out / "torque.png").stat().st_size > 20_000 and str(out / "torque.png") in d["files"]

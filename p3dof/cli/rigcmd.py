@@ -149,12 +149,12 @@ def cmd_rig_check(args: argparse.Namespace) -> int:
 def _holding_at_home(rig: Any) -> tuple[np.ndarray, str]:
     """Static motor-shaft torques [N m] that hold the rig's payload at home, and a verdict."""
     from ..dynamics import PlatformDynamics
+    from ..torque import shaft_demand
 
-    crank = np.abs(
-        PlatformDynamics(rig.geometry, rig.payload.mass_kg, rig.payload.com_height_m).holding_torques(np.zeros(3))
-    )
+    crank = PlatformDynamics(rig.geometry, rig.payload.mass_kg, rig.payload.com_height_m).holding_torques(np.zeros(3))
     gear = np.array([m.gear_ratio for m in rig.actuators.motors])
-    shaft = crank / (gear * np.where(gear == 1.0, 1.0, rig.motor.gearbox_efficiency))
+    zero = np.zeros((1, 3))
+    shaft = shaft_demand(crank[None], zero, zero, gear, rig.motor)[0][0]
     avail = rig.motor.curve_torque[0]
     if shaft.max() <= 0.7 * avail:
         return shaft, "ok"

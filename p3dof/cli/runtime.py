@@ -116,8 +116,8 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, titl
     elif device:
         grace = args.device_grace if args.device_grace is not None else rig.link.grace
         sink = create_sink("device", device, grace=grace, rig=rig)
-    else:  # without a rig file: the paper-like stepper model (slower than the command limits)
-        sink = SimulatedMotors(_stepper_settings(rig) if rig.path is not None else None)
+    else:
+        sink = SimulatedMotors.for_rig(rig)
     stream = CsvStream(Path(out, "motors.csv"), MOTORS_COLUMNS) if out else None
     view_addr = getattr(args, "view", None)
     controls = hub = status_line = server = None
@@ -230,18 +230,9 @@ def _torque(
     com_height_m: float | None = None,
 ) -> Any:
     """The motor-torque report of a run's actual angles (into the summary; ``torque.png`` with ``out``)."""
-    from ..torque import assess_torque, plot_torque
+    from ..torque import assess_run, plot_torque
 
-    tr = assess_torque(
-        report.t,
-        report.actual,
-        rig.geometry,
-        rig.actuators,
-        rig.motor,
-        rig.payload.mass_kg if payload_kg is None else payload_kg,
-        rig.payload.com_height_m if com_height_m is None else com_height_m,
-        active=report.active,
-    )
+    tr = assess_run(report, rig, payload_kg, com_height_m)
     summary.torque = tr.as_dict()
     if out is not None:
         summary.files.append(str(plot_torque(tr, Path(out, "torque.png"))))
@@ -285,20 +276,6 @@ def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, ri
     if server.token is not None and not args.view.loopback:
         say("the view is reachable from other machines: the token in the URL is needed for every control")
     return server
-
-
-def _stepper_settings(rig: Any) -> Any:
-    """The stepper model of the rig's slowest motor (the simulated sink)."""
-    from ..motor import StepperSettings
-
-    m = rig.actuators[0]
-    return StepperSettings(
-        m.full_steps_per_rev,
-        m.microsteps,
-        min(a.max_speed for a in rig.actuators.motors),
-        min(a.max_accel for a in rig.actuators.motors),
-        m.gear_ratio,
-    )
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -389,6 +366,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def cmd_assess(args: argparse.Namespace) -> int:
     """A recording through the cueing, IK and motor model, offline, with the cueing-quality report."""
     return _run_pipeline(args, _recording_url(args.recording), offline=True, title="p3dof assess summary")
+
+
+def add_recording_arg(p: argparse.ArgumentParser) -> None:
+    """The RECORDING positional of assess, tune and size (read by :func:`_recording_url`)."""
+    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
 
 
 def _recording_url(text: str) -> str:
@@ -660,7 +642,7 @@ def add_parsers(sub: Any) -> None:
         help="how good is the motion: a recording through the cueing and the motor model, with the "
         "perceived-motion quality report (car vs seat) and perception.png",
     )
-    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+    add_recording_arg(p)
     _add_run_args(p, with_source=False)
     p.set_defaults(func=cmd_assess)
 
@@ -668,7 +650,7 @@ def add_parsers(sub: Any) -> None:
         "tune",
         help="search the cueing profile for the best perceived-motion score on a recording (writes a profile)",
     )
-    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+    add_recording_arg(p)
     p.add_argument("--out", required=True, metavar="PROFILE", help="the profile TOML to write")
     p.add_argument(
         "--algorithm",

@@ -21,20 +21,24 @@ def cmd_size(args: argparse.Namespace) -> int:
     from ..pipeline import Pipeline
     from ..sinks import SimulatedMotors
     from ..telemetry import open_source
-    from ..torque import assess_torque, plot_torque
-    from .runtime import _recording_url, _stepper_settings
+    from ..torque import assess_run, plot_torque
+    from .runtime import _recording_url
 
     out = check_output_dir(args.out) if args.out else None  # before minutes of work
     rig = rig_from_args(args)
     url = _recording_url(args.recording)
     profile = load_profile(args.profile if args.profile else rig.profile_for(url))
     source = open_source(url)
-    sink = SimulatedMotors(_stepper_settings(rig) if rig.path is not None else None)
-    pipe = Pipeline(source, sink, profile=profile, platform=Platform(rig.geometry), limits=rig.limits, park=rig.park)
+    pipe = Pipeline(
+        source,
+        SimulatedMotors.for_rig(rig),
+        profile=profile,
+        platform=Platform(rig.geometry),
+        limits=rig.limits,
+        park=rig.park,
+    )
     rep = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
-    payload = rig.payload.mass_kg if args.payload_kg is None else args.payload_kg
-    com = rig.payload.com_height_m if args.com_height_m is None else args.com_height_m
-    tr = assess_torque(rep.t, rep.actual, rig.geometry, rig.actuators, rig.motor, payload, com, active=rep.active)
+    tr = assess_run(rep, rig, args.payload_kg, args.com_height_m)
     files = []
     if out is not None:
         files.append(plot_torque(tr, out / "torque.png"))
@@ -234,11 +238,13 @@ def _add_payload_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: Any) -> None:
+    from .runtime import add_recording_arg
+
     p = sub.add_parser(
         "size",
         help="will the motors hold? torque demand of a recording's motion vs the motors' pull-out curve",
     )
-    p.add_argument("recording", metavar="RECORDING", help="a telemetry recording (.csv, .csv.gz, .ibt) or 'sample'")
+    add_recording_arg(p)
     _add_payload_args(p)
     p.add_argument("--profile", metavar="FILE", help="cueing profile (default: the rig's, else bundled)")
     p.add_argument("--duration", type=positive, metavar="S", help="only the first S seconds")
