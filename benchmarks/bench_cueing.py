@@ -5,9 +5,9 @@ import time
 
 import numpy as np
 
-from p3dof.cueing import load_profile
-from p3dof.perception import assess_report
-from p3dof.pipeline import Pipeline
+from p3dof.cueing.perception import assess_report
+from p3dof.cueing.washout import load_profile
+from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import open_source
 
 

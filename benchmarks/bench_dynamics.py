@@ -7,13 +7,13 @@ import time
 import numpy as np
 from _timing import median_time
 
-from p3dof.design import Bounds, evaluate_candidate
-from p3dof.dynamics import PlatformDynamics
 from p3dof.exceptions import GeometryError
-from p3dof.geometry import TABLE_I, PlatformGeometry
-from p3dof.pipeline import Pipeline
+from p3dof.model.geometry import TABLE_I, PlatformGeometry
+from p3dof.runtime.pipeline import Pipeline
+from p3dof.sizing.design import Bounds, evaluate_candidate
+from p3dof.sizing.dynamics import PlatformDynamics
+from p3dof.sizing.torque import assess_torque
 from p3dof.telemetry import open_source
-from p3dof.torque import assess_torque
 
 
 def main() -> None:

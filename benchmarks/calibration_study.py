@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from p3dof.calibration.study import accuracy
-from p3dof.rig import Rig
+from p3dof.model.rig import Rig
 
 ROOT = Path(__file__).resolve().parent.parent
 

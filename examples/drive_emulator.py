@@ -5,7 +5,7 @@ Run: python examples/drive_emulator.py   (starts its own emulator on a free TCP 
 
 from p3dof.driver import DeviceSink
 from p3dof.driver.emulator import Emulator
-from p3dof.pipeline import Pipeline
+from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import open_source
 
 

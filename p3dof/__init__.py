@@ -3,7 +3,7 @@
 SI units throughout the API (m, rad, s). See ``docs/conventions.md`` for frames and signs.
 """
 
-from .exceptions import (
+from p3dof.exceptions import (
     AssemblyError,
     DescriptionError,
     DeviceError,
@@ -22,10 +22,11 @@ from .exceptions import (
     UnknownSolverError,
     UnreachableError,
 )
-from .geometry import TABLE_I, PlatformGeometry
-from .kinematics import Platform
-from .rig import Rig, RigError
-from .values import BatchIKSolution, FKSolution, IKSolution, Pose, Target, euler_zyx, rotation_zyx
+from p3dof.model.geometry import TABLE_I, PlatformGeometry
+from p3dof.model.kinematics import Platform
+from p3dof.model.limits import MotorLimits
+from p3dof.model.rig import Rig, RigError
+from p3dof.model.values import BatchIKSolution, FKSolution, IKSolution, Pose, Target, euler_zyx, rotation_zyx
 
 __version__ = "0.1.0"
 
@@ -42,6 +43,7 @@ __all__ = [
     "IKSolution",
     "InvalidInputError",
     "InvalidOptionError",
+    "MotorLimits",
     "P3dofError",
     "PassiveJointError",
     "Platform",

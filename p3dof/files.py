@@ -14,7 +14,10 @@ import os
 import stat
 from pathlib import Path
 
-__all__ = ["TEXT_CAP", "read_capped", "read_text_capped", "require_regular_file"]
+__all__ = ["DATA_DIR", "TEXT_CAP", "read_capped", "read_text_capped", "require_regular_file"]
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+"""The package data shipped in the wheel (URDF, meshes, reference poses, profiles, sample session)."""
 
 TEXT_CAP = 1 << 20
 """The largest rig file or cueing profile read [bytes] (1 MiB)."""

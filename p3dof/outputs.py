@@ -21,7 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from .exceptions import OutputError
+from p3dof.exceptions import OutputError
 
 __all__ = ["CsvStream", "check_output_dir", "check_output_file", "fmt"]
 

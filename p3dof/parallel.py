@@ -21,7 +21,7 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from .exceptions import InvalidInputError, P3dofError
+from p3dof.exceptions import InvalidInputError, P3dofError
 
 __all__ = ["CONNECT_TIMEOUT", "ClusterError", "default_workers", "run_map", "validate_scheduler"]
 

@@ -1,6 +1,6 @@
 """One registry pattern for every plug-in family: name -> class, with declared dependencies.
 
-Solvers (``solvers``), telemetry sources (URL schemes, ``p3dof.telemetry``), sinks (``p3dof.sinks``)
+Solvers (``solvers``), telemetry sources (URL schemes, ``p3dof.telemetry``), sinks (``p3dof.runtime.sinks``)
 and kinematic engines (``p3dof.engines``) are all listed the same way: an entry names the class by
 its import path and the third-party modules it needs. Nothing is imported until it is asked for, so
 ``available()`` is cheap and a missing optional dependency only removes the entries that need it
@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
-from .exceptions import P3dofError
+from p3dof.exceptions import P3dofError
 
 __all__ = ["Entry", "Registry", "UnavailableError", "UnknownNameError"]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .exceptions import P3dofError
+from p3dof.exceptions import P3dofError
 
 __all__ = ["load_solvers"]
 

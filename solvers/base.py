@@ -1,13 +1,13 @@
 """The solver interface shared by every IK backend.
 
-A solver keeps a state (all joint coordinates q, order :data:`p3dof.description.JOINT_NAMES`) and offers:
+A solver keeps a state (all joint coordinates q, order :data:`p3dof.model.description.JOINT_NAMES`) and offers:
 
 * :meth:`Solver.reset` — put the state at given motor angles (assembled), home by default;
 * :meth:`Solver.solve` — full IK: iterate to convergence (position limits only, no rate limit);
 * :meth:`Solver.step` — one differential step of ``dt`` seconds, as a real-time loop calls it.
 
 Every step is bounded twice: the backend's own limits (QP bounds, clamps), then a safety layer here
-that clamps the motors with :meth:`p3dof.limits.MotorLimits.clamp` (position, ``rate * dt``, and the
+that clamps the motors with :meth:`p3dof.model.limits.MotorLimits.clamp` (position, ``rate * dt``, and the
 acceleration bound) whatever the backend returned, and projects the passive joints back onto the
 loop closures. So no backend can leave a limit, even for an unreachable or wildly jumping target.
 """
@@ -25,16 +25,16 @@ from typing import Any, ClassVar
 import numpy as np
 
 import p3dof
-from p3dof.description import JOINT_NAMES, KNEE_Q, MOTOR_Q
 from p3dof.engines.pinocchio import PinocchioModel
 from p3dof.exceptions import InvalidInputError, InvalidOptionError, P3dofError, PassiveJointError, SolverError
-from p3dof.limits import MOTOR_34HS59, MotorLimits
-from p3dof.values import Pose, Target, euler_zyx
+from p3dof.model.description import JOINT_NAMES, KNEE_Q, MOTOR_Q
+from p3dof.model.limits import MOTOR_34HS59, MotorLimits
+from p3dof.model.values import Pose, Target, euler_zyx
 
 __all__ = ["DEFAULT_MAX_RATE", "ActiveLimit", "LimitKind", "PassiveViolation", "Result", "Solver", "coerce_target"]
 
 DEFAULT_MAX_RATE = MOTOR_34HS59.max_velocity
-"""Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.limits.MotorSpec`)."""
+"""Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.model.limits.MotorSpec`)."""
 
 
 def coerce_target(target: Any) -> Target:

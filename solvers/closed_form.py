@@ -8,17 +8,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from p3dof.description import KNEE_Q, MOTOR_Q
 from p3dof.engines.base import joint_configuration
 from p3dof.exceptions import AssemblyError, InvalidInputError, P3dofError
-from p3dof.kinematics import LIMIT_TOLERANCE
-from p3dof.values import FKSolution, Target
+from p3dof.model.description import KNEE_Q, MOTOR_Q
+from p3dof.model.kinematics import LIMIT_TOLERANCE
+from p3dof.model.values import FKSolution, Target
 
 from .base import ActiveLimit, LimitKind, Result, Solver, coerce_target
 
 
 def _rotation(roll: float, pitch: float, yaw: float) -> list[list[float]]:
-    """Rz(yaw) Ry(pitch) Rx(roll) in plain floats (:func:`p3dof.values.rotation_zyx`)."""
+    """Rz(yaw) Ry(pitch) Rx(roll) in plain floats (:func:`p3dof.model.values.rotation_zyx`)."""
     cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
     return [
@@ -123,11 +123,11 @@ class ClosedFormSolver(Solver):
     def _clamped_step(self, t: Target, dt: float, m_ik: np.ndarray, m0: np.ndarray, t0: float) -> Result | None:
         """The rate-limited step (jumping targets) without the generic layer's engine work, or None
         where the generic path must decide (a shortened or held step, a passive joint out of range,
-        no assembly): the same clamp (:meth:`p3dof.limits.MotorLimits.clamp`), the pose of the
+        no assembly): the same clamp (:meth:`p3dof.model.limits.MotorLimits.clamp`), the pose of the
         clamped angles by :meth:`p3dof.Platform.forward` warm-started from the current knees (one or
         two Newton corrections), the passive-joint checks, and the loop closure checked
         independently (each leg's C_n against the plate's p + R c_n). The result equals the generic
-        step's (``tests/test_speed.py``)."""
+        step's (``tests/solvers/test_fast_paths.py``)."""
         c = self.limits.clamp(m_ik, m0, dt, self._v)
         m = c.angles
         ml = m.tolist()

@@ -6,7 +6,7 @@
 * loop closures: ``mink.EqualityConstraintTask`` passed as ``constraints=`` (hard equalities);
 * +-45 deg: ``mink.ConfigurationLimit`` (also the knees' and ball's URDF ranges);
 * step-rate and the optional acceleration: :class:`_MotorBoxLimit`, a ``mink.Limit`` holding the
-  motors' change inside the bounds :meth:`~p3dof.limits.MotorLimits.bounds` gives for this step
+  motors' change inside the bounds :meth:`~p3dof.model.limits.MotorLimits.bounds` gives for this step
   (MuJoCo does not import the URDF velocity). One box from the one rule, not a velocity limit and an
   acceleration limit side by side: those two can contradict each other (a motor moving fast
   towards its position limit cannot both stay within ``max_accel`` and stop in time), the QP is then
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from p3dof.description import JOINT_NAMES, MOTOR_Q
 from p3dof.engines.mujoco import MujocoModel
 from p3dof.exceptions import InvalidOptionError, QPError
-from p3dof.values import Target
+from p3dof.model.description import JOINT_NAMES, MOTOR_Q
+from p3dof.model.values import Target
 
 from .base import Solver
 from .task import clip_task_error, task_error, task_jacobian

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from p3dof.description import MOTOR_Q
-from p3dof.values import Target
+from p3dof.model.description import MOTOR_Q
+from p3dof.model.values import Target
 
 from .base import Solver
 from .task import PinocchioTask, clip_task_error

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from p3dof.exceptions import InvalidOptionError, QPError
-from p3dof.values import Target
+from p3dof.model.values import Target
 
 from .base import Solver
 from .task import PinocchioTask, clip_task_error

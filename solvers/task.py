@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from p3dof.engines.pinocchio import PinocchioModel
-from p3dof.values import Target, euler_zyx
+from p3dof.model.values import Target, euler_zyx
 
 
 def euler_rate_matrix_inv(roll: float, pitch: float, yaw: float) -> np.ndarray:

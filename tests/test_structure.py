@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import p3dof
 import solvers
-from p3dof.limits import MotorLimits
+from p3dof.model.limits import MotorLimits
 from p3dof.registry import Registry, UnavailableError, UnknownNameError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,7 +42,7 @@ def test_registry_declares_dependencies_and_lists_only_what_imports():
 
 def test_every_registry_entry_loads():
     from p3dof.engines import ENGINES
-    from p3dof.sinks import SINKS
+    from p3dof.runtime.sinks import SINKS
     from p3dof.telemetry import SOURCES
 
     for reg in (solvers.REGISTRY, ENGINES, SINKS, SOURCES):
@@ -108,8 +108,8 @@ def test_limits_validate(bad):
 
 def test_one_limits_configuration_reaches_every_layer():
     """The pipeline passes one MotorLimits to the solver and the sink (a DeviceSink gets it too)."""
-    from p3dof.pipeline import Pipeline
-    from p3dof.sinks import Sink
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.runtime.sinks import Sink
     from p3dof.telemetry import open_source
 
     seen = {}
@@ -137,7 +137,7 @@ def test_one_limits_configuration_reaches_every_layer():
 
 
 def test_gain_study_agrees_with_the_run_summary():
-    from p3dof.pipeline import Pipeline, gain_study
+    from p3dof.runtime.pipeline import Pipeline, gain_study
     from p3dof.telemetry import open_source
 
     pipe = Pipeline(open_source("sample"))
@@ -147,7 +147,7 @@ def test_gain_study_agrees_with_the_run_summary():
 
 
 def test_run_report_columns_by_name():
-    from p3dof.pipeline import Pipeline
+    from p3dof.runtime.pipeline import Pipeline
     from p3dof.telemetry import open_source
 
     rep = Pipeline(open_source("sample")).run_offline(duration=1.0, progress=False)
@@ -162,108 +162,58 @@ def test_run_report_columns_by_name():
 
 # ------------------------------------------------------------------------------- layers
 
-LAYER = {  # lower number = lower layer; a module may import its own layer or lower ones
-    "exceptions": 0,
-    "files": 0,
-    "registry": 0,
-    "outputs": 0,
-    "parallel": 0,
-    "actuators": 1,
-    "geometry": 1,
-    "values": 1,
-    "signals": 1,
-    "limits": 1,
-    "paper": 2,
-    "kinematics": 2,
-    "description": 2,
-    "cadspec": 1,
-    "rig": 2,
-    "motorlib": 2,
-    "legs": 2,
-    "engines": 3,
-    "workspace": 3,
-    "reference": 3,
-    "calibration": 3,
-    "solvers": 4,
-    "solving": 4,
-    "dynamics": 4,
-    "design": 4,
-    "telemetry": 5,
-    "cueing": 5,
-    "rigcheck": 5,
-    "cueing_mpc": 5,
-    "effects": 5,
-    "motor": 5,
-    "sinks": 5,
-    "controls": 5,
-    "perception": 5,
-    "torque": 5,
-    "driver": 6,
-    "controllers": 6,
-    "pipeline": 7,
-    "viz": 8,
-    "scene": 8,
-    "view": 8,
-    "bench": 8,
-    "tuning": 8,
-    "cad": 8,
-    "cli": 9,
+from tests.architecture import LAYERS, MAX_LINES, cycles, folder_of, graph, upward  # noqa: E402
+
+# cycles and sizes left from before the re-layout, each with the work that removes it (issue 23);
+# the tests fail on any other, and on an entry here that no longer occurs
+KNOWN_CYCLES: list[list[str]] = [
+    ["p3dof.cueing.effects", "p3dof.cueing.mpc", "p3dof.cueing.perception", "p3dof.cueing.washout"],
+]
+KNOWN_LARGE = {
+    "p3dof.cli.runtime",
+    "p3dof.model.rig",
+    "p3dof.driver.device",
+    "p3dof.sizing.torque",
+    "p3dof.runtime.pipeline",
+    "p3dof.studies.bench",
+    "p3dof.view.server",
+    "p3dof.model.kinematics",
+    "p3dof.sizing.design",
+    "p3dof.view.explorer",
+    "p3dof.driver.emulator",
 }
 
 
-def test_every_module_has_a_layer():
-    """A new module or package of p3dof is registered in LAYER (else its imports go unchecked);
-    ``view`` covers p3dof/view/ (the live view, the scene, the rig explorer's explorer.py and jupyter.py)."""
-    names = {p.stem for p in (ROOT / "p3dof").glob("*.py")} | {
-        p.parent.name for p in (ROOT / "p3dof").glob("*/__init__.py")
-    }
-    missing = sorted(names - set(LAYER) - {"__init__", "__main__"})
-    assert not missing, f"add to LAYER in tests/test_structure.py: {missing}"
-
-
-def _layer_of(module: str) -> int | None:
-    parts = module.split(".")
-    if parts[0] == "solvers":
-        return LAYER["solvers"]
-    if parts[0] != "p3dof" or len(parts) < 2:
-        return None
-    return LAYER.get(parts[1])
-
-
-def _imports(path: Path, package: str) -> set[str]:
-    tree = ast.parse(path.read_text())
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                mod = ".".join(base + ([node.module] if node.module else []))
-                out.add(mod)
-                if not node.module:
-                    out |= {f"{mod}.{a.name}" for a in node.names}
-            elif node.module:
-                out.add(node.module)
-    return out
+def test_every_folder_has_a_layer():
+    """A new folder of p3dof/ gets a layer in tests/architecture.py's LAYERS (else its imports
+    go unchecked); a module directly in p3dof/ is on the bottom layer unless TOP_LEVEL_OF says."""
+    folders = {p.parent.name for p in (ROOT / "p3dof").glob("*/__init__.py")}
+    assert folders - set(LAYERS) == set(), f"add to LAYERS in tests/architecture.py: {sorted(folders - set(LAYERS))}"
+    assert folder_of("p3dof.model.kinematics") == "model" and folder_of("p3dof.solving") == "solvers"
 
 
 def test_imports_point_downwards_only():
-    bad = []
-    for path in list((ROOT / "p3dof").rglob("*.py")) + list((ROOT / "solvers").rglob("*.py")):
-        rel = path.relative_to(ROOT).with_suffix("")
-        mod = ".".join(rel.parts)
-        if mod.endswith("__init__"):
-            mod = mod[: -len(".__init__")]
-        package = mod if path.name == "__init__.py" else mod.rsplit(".", 1)[0]
-        own = _layer_of(mod)
-        if own is None or mod in ("p3dof", "p3dof.__main__"):
-            continue
-        for imp in _imports(path, package):
-            layer = _layer_of(imp)
-            if layer is not None and layer > own and not imp.startswith(mod):
-                bad.append(f"{mod} (layer {own}) imports {imp} (layer {layer})")
+    edges, _ = graph()
+    bad = upward(edges)
     assert not bad, "\n".join(bad)
+
+
+def test_no_import_cycle():
+    found = cycles(graph()[0])
+    assert [c for c in found if c not in KNOWN_CYCLES] == [], found
+    assert [c for c in KNOWN_CYCLES if c not in found] == [], "a known cycle is gone: delete it from KNOWN_CYCLES"
+
+
+def test_no_module_is_too_large():
+    _, lines = graph()
+    big = {m for m, n in lines.items() if n > MAX_LINES}
+    assert big - KNOWN_LARGE == set(), f"over {MAX_LINES} lines: {sorted(big - KNOWN_LARGE)}"
+    assert KNOWN_LARGE - big == set(), f"now small enough, delete from KNOWN_LARGE: {sorted(KNOWN_LARGE - big)}"
+
+
+def test_few_modules_directly_in_the_package():
+    top = [p.stem for p in (ROOT / "p3dof").glob("*.py") if p.stem not in ("__init__", "__main__")]
+    assert len(top) <= 12, sorted(top)
 
 
 def test_public_names_exist():
@@ -292,8 +242,8 @@ def test_cli_reads_no_private_attributes_of_other_modules():
 
 
 def test_shipped_description_files_match_the_repository_copies():
-    from p3dof import reference
-    from p3dof.description import URDF_PATH, generate_urdf
+    from p3dof.engines import reference
+    from p3dof.model.description import URDF_PATH, generate_urdf
 
     assert URDF_PATH.read_text() == (ROOT / "robot_description" / "p3dof.urdf").read_text() == generate_urdf()
     assert reference.DEFAULT_PATH.read_text() == (ROOT / "robot_description" / "reference_poses.yaml").read_text()

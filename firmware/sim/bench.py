@@ -6,7 +6,7 @@ the harness's pty like a host, and prints: step rates with all three motors at o
 width and low time, DIR set-up and hold, the jitter of step intervals, the step ISR's load and
 longest run, the longest wait of the UART RX interrupt, whether the link lost a byte while the
 line was saturated, and the latency of a SETPOINT (its last byte into the chip -> the first STEP or
-DIR edge it causes). The figures are printed, never asserted: the tests (tests/test_firmware.py)
+DIR edge it causes). The figures are printed, never asserted: the tests (tests/firmware/test_firmware.py)
 assert correctness only.
 
 Standard library only: ``python3 firmware/sim/bench.py FIRMWARE.elf HARNESS``.

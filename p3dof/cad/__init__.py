@@ -1,7 +1,7 @@
 """CAD of the rig with a real CAD kernel (CadQuery on OpenCASCADE): parts, drawings, the CAD check.
 
 * :mod:`p3dof.cad.parts` — parametric parts from a rig's geometry and its ``[cad]`` part settings
-  (:class:`p3dof.cadspec.CadSpec`): base plate with three motor brackets, motors, cranks, rods with
+  (:class:`p3dof.model.cadspec.CadSpec`): base plate with three motor brackets, motors, cranks, rods with
   a knee fork and a ball-joint housing, top plate with ball studs. Each part carries its joint
   datums (points and axes, in the part's own frame, which is the URDF link's frame).
 * :mod:`p3dof.cad.assembly` — the paper's CAD check: CadQuery's assembly constraint solver places
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import importlib.util
 
-from ..exceptions import P3dofError
+from p3dof.exceptions import P3dofError
 
 __all__ = ["INSTALL_HINT", "CadUnavailableError", "available", "missing", "require"]
 

@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..kinematics import Platform
-from ..values import Pose, euler_zyx
-from .parts import Parts, leg_location
+from p3dof.cad.parts import Parts, leg_location
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import Pose, euler_zyx
 
 __all__ = [
     "CLEARANCE_PAIRS",
@@ -395,7 +395,7 @@ def edge_poses(platform: Platform) -> list[tuple[str, np.ndarray]]:
 
 def _instances(parts: Parts, locs: dict[str, np.ndarray]) -> dict[str, Any]:
     """Located solids per instance name (``rod1``, ``motor2``, ...) and their sub-bodies."""
-    from .parts import located
+    from p3dof.cad.parts import located
 
     out: dict[str, Any] = {"base_plate": parts["base_plate"].shape}
     for n in range(3):

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from ..cadspec import CadSpec
-from ..exceptions import P3dofError
-from ..geometry import PlatformGeometry
-from ..kinematics import Platform
-from . import require
+from p3dof.cad import require
+from p3dof.exceptions import P3dofError
+from p3dof.model.cadspec import CadSpec
+from p3dof.model.geometry import PlatformGeometry
+from p3dof.model.kinematics import Platform
 
 __all__ = ["CHECK_TOLERANCE_M", "LINK_MESHES", "CadReport", "build", "write_assembly", "write_link_meshes"]
 
@@ -113,7 +113,7 @@ class CadReport:
 def _assembly(parts: Any, locs: dict[str, np.ndarray], name: str) -> Any:
     import cadquery as cq
 
-    from .assembly import leg_matrix, matrix_location
+    from p3dof.cad.assembly import leg_matrix, matrix_location
 
     assy = cq.Assembly(name=name)
 
@@ -148,8 +148,8 @@ def write_link_meshes(parts: Any, folder: str | Path, tolerance: float = 0.4, an
     ``angular`` [rad]) so the files stay small: they are for viewing."""
     import cadquery as cq
 
-    from .assembly import leg_matrix
-    from .parts import located
+    from p3dof.cad.assembly import leg_matrix
+    from p3dof.cad.parts import located
 
     d = Path(folder)
     d.mkdir(parents=True, exist_ok=True)
@@ -206,19 +206,19 @@ def build(
         out: Output folder (created; must be writable).
         rig_name: For titles and the report.
         refs: Reference poses (default: the shipped ones for Table I, else MuJoCo-assembled ones for
-            this geometry, :func:`p3dof.reference.generate`).
+            this geometry, :func:`p3dof.engines.reference.generate`).
         clearance: Also run the clearance check (reference poses and the workspace edge).
         progress: Called with a line of text at each stage.
     """
     require()
     import cadquery as cq
 
-    from .. import reference
-    from ..geometry import TABLE_I
-    from ..outputs import check_output_dir
-    from .assembly import clearances, compare, edge_poses, fk_locations, home_locations, solve_pose
-    from .drawings import sheet, write_dxf
-    from .parts import FLAT_PARTS, build_parts
+    from p3dof.cad.assembly import clearances, compare, edge_poses, fk_locations, home_locations, solve_pose
+    from p3dof.cad.drawings import sheet, write_dxf
+    from p3dof.cad.parts import FLAT_PARTS, build_parts
+    from p3dof.engines import reference
+    from p3dof.model.geometry import TABLE_I
+    from p3dof.outputs import check_output_dir
 
     say = progress or (lambda m: None)
     s = spec if spec is not None else CadSpec()

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .parts import FLAT_PARTS, Part, Parts
+from p3dof.cad.parts import FLAT_PARTS, Part, Parts
 
 __all__ = ["flat_section", "sheet", "write_dxf"]
 

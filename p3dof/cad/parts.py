@@ -1,6 +1,6 @@
 """Parametric parts of the rig (CadQuery), in millimetres, each in its URDF link's frame.
 
-Frames (``docs/conventions.md``; the same as :mod:`p3dof.description`'s links, so the meshes drop
+Frames (``docs/conventions.md``; the same as :mod:`p3dof.model.description`'s links, so the meshes drop
 into the URDF unchanged):
 
 * ``base`` — the world frame O (centre of the base at motor-axis height, x towards motor 1, z up).
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from ..cadspec import CadSpec
-from ..exceptions import InvalidInputError
-from ..geometry import PlatformGeometry
-from . import require
+from p3dof.cad import require
+from p3dof.exceptions import InvalidInputError
+from p3dof.model.cadspec import CadSpec
+from p3dof.model.geometry import PlatformGeometry
 
 __all__ = ["FLAT_PARTS", "Hole", "Part", "Parts", "build_parts", "leg_location"]
 
@@ -233,7 +233,7 @@ def crank(g: PlatformGeometry, s: CadSpec) -> Part:
 
 def rod(g: PlatformGeometry, s: CadSpec) -> Part:
     """A rod: a knee fork straddling the crank (two cheeks with the knee bolt hole at B_n, the
-    origin; the bridge joining them :attr:`~p3dof.cadspec.CadSpec.fork_length` from B_n), a round
+    origin; the bridge joining them :attr:`~p3dof.model.cadspec.CadSpec.fork_length` from B_n), a round
     bar, and the ball-joint housing around C_n at (-l2, 0, 0) (open along the rod's axis for the
     ball stud)."""
     cq = _cq()
@@ -323,7 +323,7 @@ def build_parts(geometry: PlatformGeometry, spec: CadSpec | None = None) -> Part
 
     Raises:
         InvalidInputError: The settings cannot make a part on this geometry
-            (:meth:`~p3dof.cadspec.CadSpec.problems_with`).
+            (:meth:`~p3dof.model.cadspec.CadSpec.problems_with`).
     """
     s = spec if spec is not None else CadSpec()
     bad = s.problems_with(geometry)

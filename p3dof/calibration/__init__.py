@@ -2,8 +2,8 @@
 errors) on the project's own kinematics, say what cannot be identified, pick the poses to measure,
 and write the corrected rig file. ``p3dof calibrate`` (``docs/calibration.md``)."""
 
-from .fit import calibrate
-from .measurements import (
+from p3dof.calibration.fit import calibrate
+from p3dof.calibration.measurements import (
     COLUMNS,
     OPTIONAL_COLUMNS,
     CalibrationError,
@@ -11,11 +11,11 @@ from .measurements import (
     read_measurements,
     write_measurements,
 )
-from .model import DATUM, FITS, PARAMETERS, Model, free_parameters
-from .poses import candidate_poses, select_poses
-from .result import CalibrationResult, Direction, Parameter
-from .rigfile import write_rig
-from .simulate import random_build, simulate
+from p3dof.calibration.model import DATUM, FITS, PARAMETERS, Model, free_parameters
+from p3dof.calibration.poses import candidate_poses, select_poses
+from p3dof.calibration.result import CalibrationResult, Direction, Parameter
+from p3dof.calibration.rigfile import write_rig
+from p3dof.calibration.simulate import random_build, simulate
 
 __all__ = [
     "COLUMNS",

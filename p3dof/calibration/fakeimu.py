@@ -5,10 +5,10 @@ cranks are. Instead the emulator answers on a side channel: ``p3dof emulate --st
 runs a :class:`StatusTap`, which replies to each datagram ``p3dof-steps?`` with the shafts'
 microstep counters, ``p3dof-steps v1 A,B,C`` (what ``device status`` would report, before the
 host's conversion). The fake IMU (:class:`FakeImu`) asks it at its rate, converts the steps to the
-crank angles the rig file believes (:meth:`p3dof.actuators.Actuators.from_steps`, exactly as
+crank angles the rig file believes (:meth:`p3dof.model.actuators.Actuators.from_steps`, exactly as
 :attr:`p3dof.driver.Device.positions` does), adds the *true* crank errors it was given (the build
 errors the calibration should find), computes the plate pose of the as-built rig there
-(:class:`p3dof.legs.LegPlatform`, the calibration's own model, :func:`p3dof.calibration.simulate`)
+(:class:`p3dof.model.legs.LegPlatform`, the calibration's own model, :func:`p3dof.calibration.simulate`)
 and sends the attitude with Gaussian noise as :func:`p3dof.calibration.imu.format_imu_line` lines.
 """
 
@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..legs import LegGeometry, LegPlatform
-from ..rig import Rig
-from .imu import ImuReading, format_imu_line, parse_udp_url
-from .measurements import CalibrationError
+from p3dof.calibration.imu import ImuReading, format_imu_line, parse_udp_url
+from p3dof.calibration.measurements import CalibrationError
+from p3dof.model.legs import LegGeometry, LegPlatform
+from p3dof.model.rig import Rig
 
 __all__ = ["FakeImu", "StatusTap", "attitude_at", "query_steps"]
 

@@ -1,7 +1,7 @@
 """Kinematic calibration: the crank zero offsets (and the per-leg build errors) from measured poses.
 
-The model is the project's own forward kinematics (:class:`p3dof.legs.LegPlatform`: the design of
-:class:`p3dof.geometry.PlatformGeometry`, one value per leg): the true crank angle of motor n is the
+The model is the project's own forward kinematics (:class:`p3dof.model.legs.LegPlatform`: the design of
+:class:`p3dof.model.geometry.PlatformGeometry`, one value per leg): the true crank angle of motor n is the
 angle the rig file believes plus its error e_n, and the plate goes where the legs put it. The fit
 minimises the measurement residuals (roll and pitch, optionally heave), each divided by its stated
 precision, with :func:`scipy.optimize.least_squares` — the classical approach to the kinematic
@@ -30,11 +30,11 @@ import math
 
 import numpy as np
 
-from ..legs import LegGeometry
-from ..rig import Rig
-from .measurements import CalibrationError, Measurements
-from .model import _LEGS, _UNIT, DATUM, PARAMETERS, Model, _pack, free_parameters
-from .result import CalibrationResult, Direction, Parameter
+from p3dof.calibration.measurements import CalibrationError, Measurements
+from p3dof.calibration.model import _LEGS, _UNIT, DATUM, PARAMETERS, Model, _pack, free_parameters
+from p3dof.calibration.result import CalibrationResult, Direction, Parameter
+from p3dof.model.legs import LegGeometry
+from p3dof.model.rig import Rig
 
 __all__ = ["calibrate"]
 

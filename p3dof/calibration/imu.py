@@ -30,7 +30,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from .measurements import MAX_HEAVE_MM, MAX_TILT_DEG, CalibrationError
+from p3dof.calibration.measurements import MAX_HEAVE_MM, MAX_TILT_DEG, CalibrationError
 
 __all__ = ["ImuReading", "ImuReceiver", "format_imu_line", "parse_imu_line", "parse_udp_url"]
 

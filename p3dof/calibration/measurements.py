@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import P3dofError
+from p3dof.exceptions import P3dofError
 
 __all__ = ["COLUMNS", "OPTIONAL_COLUMNS", "CalibrationError", "Measurements", "read_measurements", "write_measurements"]
 
@@ -92,7 +92,7 @@ def read_measurements(path: str | Path, motor_limit: float) -> Measurements:
             that is not a finite number, an angle beyond the motor limit or an attitude beyond
             +-60 deg, no rows.
     """
-    from ..files import read_text_capped
+    from p3dof.files import read_text_capped
 
     p = Path(path)
     try:

@@ -1,6 +1,6 @@
 """The measurement model of a calibration: the parameters (crank errors, per-leg geometry, the heave
 readings' zero) and the readings the project's forward kinematics predicts for them
-(:class:`p3dof.legs.LegPlatform`), with their Jacobian."""
+(:class:`p3dof.model.legs.LegPlatform`), with their Jacobian."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..exceptions import GeometryError
-from ..legs import LEG_PARAMETERS, LegGeometry, LegPlatform
-from .measurements import CalibrationError
+from p3dof.calibration.measurements import CalibrationError
+from p3dof.exceptions import GeometryError
+from p3dof.model.legs import LEG_PARAMETERS, LegGeometry, LegPlatform
 
 __all__ = ["DATUM", "FITS", "PARAMETERS", "Model", "free_parameters"]
 

@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
-from ..legs import LegGeometry, LegPlatform
-from ..rig import Rig
-from .measurements import CalibrationError
-from .model import Model, free_parameters
+from p3dof.calibration.measurements import CalibrationError
+from p3dof.calibration.model import Model, free_parameters
+from p3dof.model.legs import LegGeometry, LegPlatform
+from p3dof.model.rig import Rig
 
 __all__ = ["candidate_poses", "select_poses"]
 
@@ -73,7 +73,7 @@ def select_poses(
         heave_datum: "free" when the heights will be read from an arbitrary mark (its zero is fitted
             too: the poses must then separate it from the common crank offset).
         on_steps: Round the candidates to the rig's whole motor steps inside the limit
-            (:meth:`p3dof.actuators.Actuators.quantise_within`): the angles the device will report.
+            (:meth:`p3dof.model.actuators.Actuators.quantise_within`): the angles the device will report.
 
     Returns:
         Believed crank angles [rad], (n, 3), in the order chosen.

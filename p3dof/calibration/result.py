@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..legs import LegGeometry
+from p3dof.model.legs import LegGeometry
 
 __all__ = ["CalibrationResult", "Direction", "Parameter"]
 

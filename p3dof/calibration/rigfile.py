@@ -1,5 +1,5 @@
 """Write a calibration into a rig file, keeping its comments and layout (tomlkit, as
-:func:`p3dof.rig.save_offsets` does)."""
+:func:`p3dof.model.rig.save_offsets` does)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import sys
 from pathlib import Path
 
-from ..files import read_text_capped
-from ..rig import CALIBRATION_KEYS, Rig, RigError
-from .result import CalibrationResult
+from p3dof.calibration.result import CalibrationResult
+from p3dof.files import read_text_capped
+from p3dof.model.rig import CALIBRATION_KEYS, Rig, RigError
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -7,9 +7,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..legs import LegGeometry, LegPlatform
-from ..rig import Rig
-from .measurements import CalibrationError, Measurements
+from p3dof.calibration.measurements import CalibrationError, Measurements
+from p3dof.model.legs import LegGeometry, LegPlatform
+from p3dof.model.rig import Rig
 
 __all__ = ["random_build", "simulate"]
 

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..legs import LegGeometry, LegPlatform
-from ..rig import Rig
-from .fit import calibrate
-from .poses import select_poses
-from .simulate import random_build, simulate
+from p3dof.calibration.fit import calibrate
+from p3dof.calibration.poses import select_poses
+from p3dof.calibration.simulate import random_build, simulate
+from p3dof.model.legs import LegGeometry, LegPlatform
+from p3dof.model.rig import Rig
 
 __all__ = ["Accuracy", "accuracy"]
 

@@ -18,10 +18,9 @@ import sys
 import threading
 from typing import NoReturn
 
-from .. import __version__
-from ..exceptions import DeviceError, OutputError, P3dofError, TelemetryError, UnreachableError
-from . import cadcmd, calibrate, guided, hardware, kinematics, rigcmd, runtime, sizing, tools, vr
-from ._common import (
+from p3dof import __version__
+from p3dof.cli import cadcmd, calibrate, guided, hardware, kinematics, rigcmd, runtime, sizing, tools, vr
+from p3dof.cli._common import (
     EXIT_CODES,
     EXIT_DEVICE,
     EXIT_ERROR,
@@ -33,7 +32,8 @@ from ._common import (
     EXIT_USAGE,
     say,
 )
-from .runtime import NoUsableSamplesError
+from p3dof.cli.runtime import NoUsableSamplesError
+from p3dof.exceptions import DeviceError, OutputError, P3dofError, TelemetryError, UnreachableError
 
 __all__ = ["build_parser", "main"]
 

@@ -2,6 +2,6 @@
 
 import sys
 
-from . import main
+from p3dof.cli import main
 
 sys.exit(main())

@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry import PlatformGeometry
-from ..rig import Rig, resolve_path
-from ..rigcheck import load_rig
-from ..values import Pose, mm_to_m
+from p3dof.model.geometry import PlatformGeometry
+from p3dof.model.rig import Rig, resolve_path
+from p3dof.model.values import Pose, mm_to_m
+from p3dof.runtime.rigcheck import load_rig
 
 __all__ = [
     "add_geometry_args",
@@ -77,8 +77,8 @@ def add_geometry_args(p: argparse.ArgumentParser) -> None:
 def open_device(args: argparse.Namespace, enable: bool) -> tuple[Rig, Any]:
     """(rig, an open :class:`p3dof.driver.Device`) for the ``device`` commands: ``args.url`` or the
     rig's ``[link] port``, ``args.baud`` if given."""
-    from ..driver import Device
-    from ..exceptions import P3dofError
+    from p3dof.driver import Device
+    from p3dof.exceptions import P3dofError
 
     rig = rig_from_args(args)
     url = args.url or rig.link.port
@@ -264,7 +264,7 @@ def parallel_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     Raises:
         InvalidInputError: A malformed ``--scheduler``.
     """
-    from ..parallel import default_workers, validate_scheduler
+    from p3dof.parallel import default_workers, validate_scheduler
 
     sched = getattr(args, "scheduler", None)
     workers = getattr(args, "workers", None)

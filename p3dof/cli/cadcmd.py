@@ -6,15 +6,15 @@ import argparse
 import json
 from typing import Any
 
-from ._common import add_rig_arg, rig_from_args, say
+from p3dof.cli._common import add_rig_arg, rig_from_args, say
 
 
 def cmd_cad(args: argparse.Namespace) -> int:
-    from .. import cad
+    from p3dof import cad
 
     cad.require()  # one line with the install hint when CadQuery or ezdxf is missing
-    from ..cad.build import CHECK_TOLERANCE_M, build
-    from ..outputs import check_output_dir
+    from p3dof.cad.build import CHECK_TOLERANCE_M, build
+    from p3dof.outputs import check_output_dir
 
     rig = rig_from_args(args)
     out = check_output_dir(args.out)

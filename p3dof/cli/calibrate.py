@@ -11,12 +11,12 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import InvalidInputError
-from ._common import EXIT_OK, add_rig_arg, integer, positive, rig_from_args, say
+from p3dof.cli._common import EXIT_OK, add_rig_arg, integer, positive, rig_from_args, say
+from p3dof.exceptions import InvalidInputError
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from ..calibration import FITS, calibrate, read_measurements, select_poses, write_rig
+    from p3dof.calibration import FITS, calibrate, read_measurements, select_poses, write_rig
 
     rig = rig_from_args(args)
     if args.fit not in FITS:  # pragma: no cover - argparse's choices
@@ -55,7 +55,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     if args.out and rig.path is None:
         raise InvalidInputError("--rig", None, "--out writes the rig file corrected: give the rig file with --rig FILE")
     if args.out:
-        from ..outputs import check_output_file
+        from p3dof.outputs import check_output_file
 
         check_output_file(args.out)
     m = read_measurements(args.measurements, rig.geometry.motor_limit)

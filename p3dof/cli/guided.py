@@ -20,8 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import DeviceError, InvalidInputError, P3dofError
-from ._common import (
+from p3dof.cli._common import (
     EXIT_ERROR,
     EXIT_INTERRUPTED,
     EXIT_OK,
@@ -32,6 +31,7 @@ from ._common import (
     rig_from_args,
     say,
 )
+from p3dof.exceptions import DeviceError, InvalidInputError, P3dofError
 
 SIGNS = "roll > 0: right side down; pitch > 0: nose down; heave > 0: plate centre up [mm]"
 
@@ -42,7 +42,7 @@ class _Abort(Exception):
 
 def _parse_typed(text: str, heave: bool) -> tuple[float, float, float | None] | str:
     """A typed reading in deg (and mm) -> SI values, or the reason it is not one."""
-    from ..calibration.measurements import MAX_HEAVE_MM, MAX_TILT_DEG
+    from p3dof.calibration.measurements import MAX_HEAVE_MM, MAX_TILT_DEG
 
     parts = [p for p in re.split(r"[,;\s]+", text.strip()) if p]
     want = 3 if heave else 2
@@ -117,9 +117,9 @@ def _from_imu(imu: Any, args: argparse.Namespace, i: int, n: int, at: np.ndarray
 
 
 def cmd_device_calibrate(args: argparse.Namespace) -> int:
-    from ..calibration import CalibrationError, Measurements, calibrate, select_poses, write_measurements, write_rig
-    from ..outputs import check_output_file
-    from .calibrate import _print
+    from p3dof.calibration import CalibrationError, Measurements, calibrate, select_poses, write_measurements, write_rig
+    from p3dof.cli.calibrate import _print
+    from p3dof.outputs import check_output_file
 
     rig = rig_from_args(args)
     if rig.path is None:
@@ -134,7 +134,7 @@ def cmd_device_calibrate(args: argparse.Namespace) -> int:
     )
     imu = None
     if args.imu:
-        from ..calibration.imu import ImuReceiver
+        from p3dof.calibration.imu import ImuReceiver
 
         imu = ImuReceiver(args.imu, need_heave=args.heave)
     cols = "roll, pitch" + (", heave" if args.heave else "")
@@ -159,7 +159,7 @@ def cmd_device_calibrate(args: argparse.Namespace) -> int:
             f"at each pose: wait for the seat to settle ({args.settle:g} s), read the level, type the values; q aborts",
             flush=True,
         )
-    from ..driver import protocol as P
+    from p3dof.driver import protocol as P
 
     rows: list[tuple[np.ndarray, tuple[float, float, float | None]]] = []
     rc = EXIT_OK
@@ -241,7 +241,7 @@ def cmd_device_calibrate(args: argparse.Namespace) -> int:
 
 def add_device_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of ``device calibrate`` (on the ``device`` parser)."""
-    from ._common import integer
+    from p3dof.cli._common import integer
 
     g = p.add_argument_group("calibrate (the guided calibration: docs/calibration.md)")
     g.add_argument("--out", metavar="NEW.toml", help="calibrate: write the corrected rig file here")
@@ -273,7 +273,7 @@ def add_device_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_fake_imu(args: argparse.Namespace) -> int:
-    from ..calibration.fakeimu import FakeImu
+    from p3dof.calibration.fakeimu import FakeImu
 
     rig = rig_from_args(args)
     parts = args.errors_deg.split(",")
@@ -311,7 +311,7 @@ def cmd_fake_imu(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub: Any) -> None:
-    from ._common import count, probability
+    from p3dof.cli._common import count, probability
 
     p = sub.add_parser(
         "fake-imu",

@@ -13,9 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..driver import protocol as P
-from ..exceptions import InvalidInputError, P3dofError
-from ._common import (
+from p3dof.cli._common import (
     add_rig_arg,
     count,
     finite,
@@ -28,10 +26,12 @@ from ._common import (
     rig_from_args,
     say,
 )
+from p3dof.driver import protocol as P
+from p3dof.exceptions import InvalidInputError, P3dofError
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
-    from ..driver.emulator import Emulator, Faults
+    from p3dof.driver.emulator import Emulator, Faults
 
     def _term(signum: int, frame: object) -> None:  # `kill` / a supervisor: shut down like Ctrl-C
         raise KeyboardInterrupt
@@ -51,11 +51,11 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         disconnect_after=args.disconnect_after,
         seed=args.seed,
     )
-    from ..driver import Device
+    from p3dof.driver import Device
 
     rig = rig_from_args(args)
     cfg = Device.from_rig(rig, "rig").cfg if rig.path is not None else None  # the rig's steps and speeds
-    from ..driver.emulator import EmulatedDevice
+    from p3dof.driver.emulator import EmulatedDevice
 
     device = EmulatedDevice(
         log_path=args.log,
@@ -68,7 +68,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, device=device)
     tap = None
     if args.status_udp is not None:  # the side channel `p3dof fake-imu` reads the shafts' steps on
-        from ..calibration.fakeimu import StatusTap
+        from p3dof.calibration.fakeimu import StatusTap
 
         tap = StatusTap(lambda: device.positions, port=args.status_udp)
     emu.start()
@@ -169,7 +169,7 @@ def cmd_device(args: argparse.Namespace) -> int:
     if args.action == "list":
         return cmd_device_list(args)
     if args.action == "calibrate":
-        from .guided import cmd_device_calibrate
+        from p3dof.cli.guided import cmd_device_calibrate
 
         return cmd_device_calibrate(args)
     if args.action == "jog" and args.motor not in (1, 2, 3):
@@ -210,7 +210,7 @@ def _hold(args: argparse.Namespace, dev: Any) -> None:
 
 
 def _set_zero(dev: Any, rig: Any, args: argparse.Namespace) -> int:
-    from ..rig import save_offsets
+    from p3dof.model.rig import save_offsets
 
     st = dev.request_status()
     if st is None:
@@ -278,7 +278,7 @@ def _device_action(dev: Any, rig: Any, args: argparse.Namespace) -> int:
     elif args.action == "set-zero":
         rc = _set_zero(dev, rig, args)
     elif args.action == "level":
-        from .level import level_session
+        from p3dof.cli.level import level_session
 
         rc = level_session(dev, rig, args)
     else:
@@ -360,7 +360,7 @@ def add_parsers(sub: Any) -> None:
         "--timeout", type=ranged(0.01, 3600.0, "s"), default=10.0, metavar="S", help="wait at most S seconds for motion"
     )
     p.add_argument("--json", action="store_true", help="status / list as JSON")
-    from .guided import add_device_arguments
+    from p3dof.cli.guided import add_device_arguments
 
     add_device_arguments(p)
     add_rig_arg(p)

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from ..kinematics import Platform
-from ..values import Target
-from ._common import add_geometry_args, deg_list, emit, finite, geometry_from_args, pose_json, print_table
+from p3dof.cli._common import add_geometry_args, deg_list, emit, finite, geometry_from_args, pose_json, print_table
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import Target
 
 FK_DECIMALS = 9
 """``fk --json`` rounds mm and deg values to this many decimals (1 pm, 1e-9 deg: exact to float noise, readable)."""
@@ -28,7 +28,7 @@ def _round(x: Any) -> Any:
 
 
 def _ik_with_solver(args: argparse.Namespace, platform: Platform, target: Target) -> int:
-    from ..solving import load_solvers
+    from p3dof.solving import load_solvers
 
     solvers = load_solvers()
 
@@ -96,7 +96,7 @@ def cmd_ik(args: argparse.Namespace) -> int:
 
 
 def cmd_fk(args: argparse.Namespace) -> int:
-    from ..engines import forward
+    from p3dof.engines import forward
 
     motors = np.radians(args.motors)
     res = forward(args.engine, motors, geometry_from_args(args))
@@ -118,7 +118,7 @@ def cmd_fk(args: argparse.Namespace) -> int:
 def cmd_urdf(args: argparse.Namespace) -> int:
     import shutil
 
-    from ..description import MESH_DIR, generate_urdf
+    from p3dof.model.description import MESH_DIR, generate_urdf
 
     text = generate_urdf(geometry_from_args(args))
     if args.out and "<mesh " in text:  # the visuals name meshes/<link>.stl beside the URDF: copy them there
@@ -131,7 +131,7 @@ def cmd_urdf(args: argparse.Namespace) -> int:
 
 
 def cmd_workspace(args: argparse.Namespace) -> int:
-    from ..workspace import extents, motor_rates_at, plot_workspace
+    from p3dof.model.workspace import extents, motor_rates_at, plot_workspace
 
     platform = Platform(geometry_from_args(args))
     ext: dict[str, Any] = extents(platform).as_human()
@@ -158,7 +158,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
 
 
 def add_parsers(sub: Any) -> None:
-    from ..engines import ENGINES
+    from p3dof.engines import ENGINES
 
     p = sub.add_parser("ik", help="inverse kinematics: plate pose -> motor angles")
     p.add_argument("--heave", type=finite, default=0.0, metavar="MM", help="heave [mm] (default 0)")

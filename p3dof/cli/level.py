@@ -55,7 +55,7 @@ def _keys(stream: Any) -> Iterator[str]:
 
 def level_session(dev: Any, rig: Any, args: argparse.Namespace, stream: Any = None) -> int:
     """Run the session on ``stream`` (default stdin). Returns the exit status (0)."""
-    from ..rig import save_offsets
+    from p3dof.model.rig import save_offsets
 
     stream = stream or sys.stdin
     lim = rig.geometry.motor_limit

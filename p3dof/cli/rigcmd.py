@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import InvalidInputError
-from ..rig import Rig, RigError, default_path, resolve_path, template
-from ..rigcheck import rig_problems
-from ._common import EXIT_CANNOT_HOLD, EXIT_ERROR, EXIT_OK, add_rig_arg, ranged, rig_from_args, say
+from p3dof.cli._common import EXIT_CANNOT_HOLD, EXIT_ERROR, EXIT_OK, add_rig_arg, ranged, rig_from_args, say
+from p3dof.exceptions import InvalidInputError
+from p3dof.model.rig import Rig, RigError, default_path, resolve_path, template
+from p3dof.runtime.rigcheck import rig_problems
 
 
 def cmd_rig_init(args: argparse.Namespace) -> int:
@@ -29,7 +29,7 @@ def cmd_rig_init(args: argparse.Namespace) -> int:
     out = Path(args.out).expanduser()
     if out.exists() and not args.force:
         raise InvalidInputError("--out", str(out), "exists; --force overwrites it")
-    from ..outputs import check_output_file
+    from p3dof.outputs import check_output_file
 
     check_output_file(out)
     out.write_text(text)
@@ -40,10 +40,10 @@ def cmd_rig_init(args: argparse.Namespace) -> int:
 def cueing_demand(rig: Rig, duration: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
     """Peak and 99th-percentile crank speed [rad/s] per motor that the rig's cueing asks for on the
     bundled session (closed-form IK of the soft-limited cue, no rate limit)."""
-    from ..cueing import MotionCueing, load_profile
-    from ..kinematics import Platform
-    from ..telemetry import open_source
-    from ..workspace import WorkspaceLimiter
+    from p3dof.cueing.washout import MotionCueing, load_profile
+    from p3dof.model.kinematics import Platform
+    from p3dof.model.workspace import WorkspaceLimiter
+    from p3dof.telemetry import open_source
 
     platform = Platform(rig.geometry)
     profile = load_profile(rig.profile_for("sample"))
@@ -63,8 +63,8 @@ def cueing_demand(rig: Rig, duration: float = 50.0) -> tuple[np.ndarray, np.ndar
 
 
 def cmd_rig_check(args: argparse.Namespace) -> int:
-    from ..kinematics import Platform
-    from ..workspace import extents, motor_rates_at
+    from p3dof.model.kinematics import Platform
+    from p3dof.model.workspace import extents, motor_rates_at
 
     path = Path(args.file).expanduser()
     problems: list[str] = []
@@ -154,8 +154,8 @@ def _available(rig: Any) -> float:
 
 def _holding_at_home(rig: Any) -> tuple[np.ndarray, str]:
     """Static motor-shaft torques [N m] that hold the rig's payload at home, and a verdict."""
-    from ..dynamics import PlatformDynamics
-    from ..torque import shaft_demand
+    from p3dof.sizing.dynamics import PlatformDynamics
+    from p3dof.sizing.torque import shaft_demand
 
     crank = PlatformDynamics(rig.geometry, rig.payload.mass_kg, rig.payload.com_height_m).holding_torques(np.zeros(3))
     gear = np.array([m.gear_ratio for m in rig.actuators.motors])

@@ -11,10 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import InvalidInputError, OutputError, P3dofError
-from ..kinematics import Platform
-from ..pipeline import RunSummary
-from ._common import (
+from p3dof.cli._common import (
     EXIT_DEVICE,
     EXIT_LIMITS,
     EXIT_NO_TELEMETRY,
@@ -26,11 +23,14 @@ from ._common import (
     rig_from_args,
     say,
 )
+from p3dof.exceptions import InvalidInputError, OutputError, P3dofError
+from p3dof.model.kinematics import Platform
+from p3dof.runtime.pipeline import RunSummary
 
 
 def view_address(text: str) -> Any:
     """argparse type of ``--view``: ``PORT`` or ``HOST:PORT``."""
-    from ..view.server import parse_view_address
+    from p3dof.view.server import parse_view_address
 
     try:
         return parse_view_address(text)
@@ -120,7 +120,7 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any 
         for line in quality.lines():
             print("  " + line)
     if torque is not None:
-        print("  what the real motor would do (its torque demand against the motor's curve, p3dof.torque):")
+        print("  what the real motor would do (its torque demand against the motor's curve, p3dof.sizing.torque):")
         for line in torque.lines():
             print("  " + line)
     for f in s.files:
@@ -128,15 +128,15 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any 
 
 
 def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, title: str | None = None) -> int:
-    from ..cueing import load_profile
-    from ..outputs import CsvStream, check_output_dir
-    from ..pipeline import MOTORS_COLUMNS, Pipeline
-    from ..sinks import SimulatedMotors, Sink, create_sink
-    from ..telemetry import open_source
+    from p3dof.cueing.washout import load_profile
+    from p3dof.outputs import CsvStream, check_output_dir
+    from p3dof.runtime.pipeline import MOTORS_COLUMNS, Pipeline
+    from p3dof.runtime.sinks import SimulatedMotors, Sink, create_sink
+    from p3dof.telemetry import open_source
 
     out = check_output_dir(args.out) if args.out else None  # before anything runs
     if getattr(args, "realtime", False):
-        from ..pipeline import realtime_priority
+        from p3dof.runtime.pipeline import realtime_priority
 
         for line in realtime_priority():
             say(f"realtime: {line}")
@@ -161,19 +161,19 @@ def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, titl
     controls = hub = status_line = server = None
     observers: list[Any] = []
     if view_addr is not None:
-        from ..controls import Controls
-        from ..view.hub import ViewHub
+        from p3dof.runtime.controls import Controls
+        from p3dof.view.hub import ViewHub
 
         controls, hub = Controls(), ViewHub()
         observers.append(hub)
     elif not offline and not args.json:
-        from ..view.terminal import TerminalStatus
+        from p3dof.view.terminal import TerminalStatus
 
         status_line = TerminalStatus()
         observers.append(status_line)
     pose_out = None
     if getattr(args, "pose_out", None):
-        from ..controllers import create_pose_out
+        from p3dof.controllers import create_pose_out
 
         pose_out = create_pose_out(args.pose_out, Platform(rig.geometry), cor=rig.vr.cor)
         observers.append(pose_out)
@@ -276,9 +276,9 @@ def _report_run(
 ) -> tuple[int, Any, Any]:
     """After a run: the files, the gain study, the cueing and torque reports, the summary printed;
     (exit status, quality report, torque report)."""
-    from ..pipeline import gain_study
-    from ..sinks import SimulatedMotors
-    from ..viz import write_outputs
+    from p3dof.runtime.pipeline import gain_study
+    from p3dof.runtime.sinks import SimulatedMotors
+    from p3dof.view.plots import write_outputs
 
     summary = report.summary
     if getattr(source, "chosen_url", None):  # --source auto: the game it found
@@ -286,7 +286,7 @@ def _report_run(
     if out is not None:
         files = write_outputs(report, out, pipe.limit, pipe.k, motors_csv=False)
         if len(report.t):
-            from ..view.replay import write_replay_html
+            from p3dof.view.replay import write_replay_html
 
             html_title = f"p3dof {'demo' if offline else 'run'}: {source_url} -> {pipe.solver_name}"
             files.append(
@@ -294,7 +294,7 @@ def _report_run(
                     Path(out, "replay.html"), report.t, report.actual, report.target, pipe.platform, title=html_title
                 )
             )
-        from ..view.replay import write_run_record
+        from p3dof.view.replay import write_run_record
 
         info = {"source": source_url, "solver": pipe.solver_name, "rate_hz": pipe.rate, "sink": pipe.sink.name}
         files += write_run_record(out, report, rig, pipe.platform, info)
@@ -333,7 +333,7 @@ def _report_run(
 
 def _quality(report: Any, pipe: Any, out: str | Path | None, summary: RunSummary) -> Any:
     """The cueing-quality report of a run (into the summary; ``perception.png`` with ``out``)."""
-    from ..perception import assess_report, plot_perception
+    from p3dof.cueing.perception import assess_report, plot_perception
 
     q = assess_report(report, pipe.platform)
     summary.perception = q.as_dict()
@@ -354,7 +354,7 @@ def _torque(
     """The motor-torque report of a run's actual angles (into the summary; ``torque.png`` with ``out``),
     judged against the device's step rate from its HELLO when a device said one (protocol v2),
     else the rig's ``[motor] max_step_rate_hz``."""
-    from ..torque import assess_run, plot_torque
+    from p3dof.sizing.torque import assess_run, plot_torque
 
     if device_step_rate:
         tr = assess_run(
@@ -372,7 +372,7 @@ def _profile_target(args: argparse.Namespace, rig: Any, source_url: str) -> tupl
     """Where the view's "save to profile" writes: the --profile file, the rig's profile file, the
     rig file's own inline profile table (the source's ``[cueing.sources.SCHEME]`` or
     ``[cueing.profile]``), else None (./p3dof-profile.toml)."""
-    from ..telemetry import scheme_of
+    from p3dof.telemetry import scheme_of
 
     chosen = args.profile or rig.profile_for(source_url)
     prof: Any = chosen if isinstance(chosen, (str, Path)) else None
@@ -387,8 +387,8 @@ def _profile_target(args: argparse.Namespace, rig: Any, source_url: str) -> tupl
 def _auto_profiles(args: argparse.Namespace, rig: Any, source: Any) -> dict[str, Any] | None:
     """With ``--source auto``: the rig's per-game profiles, loaded now (a bad one fails before the
     run, not when its game is found); None for any other source. ``--profile`` wins over them."""
-    from ..cueing import load_profile
-    from ..telemetry.auto import AutoSource
+    from p3dof.cueing.washout import load_profile
+    from p3dof.telemetry.auto import AutoSource
 
     if not isinstance(source, AutoSource):
         return None
@@ -402,7 +402,7 @@ def _on_detect(
 ) -> None:
     """When ``--source auto`` finds the game: say which and where, apply the rig's
     ``[cueing.sources.SCHEME]`` profile of that game, and name it in the live view."""
-    from ..telemetry import scheme_of
+    from p3dof.telemetry import scheme_of
 
     def found(src: Any) -> None:
         scheme = scheme_of(src.chosen_url)
@@ -423,7 +423,7 @@ def _on_detect(
 
 def _start_view(args: argparse.Namespace, pipe: Any, hub: Any, controls: Any, rig: Any, source_url: str) -> Any:
     """Start the live view beside ``pipe`` and print its URL."""
-    from ..view.server import ViewServer
+    from p3dof.view.server import ViewServer
 
     hub.pipeline = pipe
     prof, table = _profile_target(args, rig, source_url)
@@ -462,9 +462,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Search the cueing profile for the best perceived-motion score on a recording."""
-    from ..cueing import load_profile, save_profile
-    from ..tuning import tune
-    from ._common import parallel_kwargs
+    from p3dof.cli._common import parallel_kwargs
+    from p3dof.cueing.washout import load_profile, save_profile
+    from p3dof.studies.tuning import tune
 
     src = open_recording_source(args.recording)
     samples = list(src.samples)
@@ -517,7 +517,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     head = [
         f"# tuned by `p3dof tune {args.recording} --algorithm {args.algorithm}` ({res.evaluations} runs, seed"
         f" {args.seed}, margin {args.margin:g}):",
-        f"# perceived-motion score {res.before.score:+.3f} -> {res.after.score:+.3f} (p3dof.perception; higher is better)",
+        f"# perceived-motion score {res.before.score:+.3f} -> {res.after.score:+.3f} (p3dof.cueing.perception; higher is better)",
     ]
     head += [f"#   {k}: {a:.4g} -> {b:.4g}" for k, (a, b) in res.values.items()]
     text = path.read_text()
@@ -555,7 +555,7 @@ def _recording_url(text: str) -> str:
     Raises:
         InvalidInputError: A live source's URL.
     """
-    from ..telemetry import scheme_of
+    from p3dof.telemetry import scheme_of
 
     url = text
     if "://" not in text and text != "sample":
@@ -580,9 +580,9 @@ def open_recording_source(text: str) -> Any:
     """
     from collections import Counter
 
-    from ..exceptions import TelemetryError
-    from ..telemetry import ReplaySource, open_source
-    from ..telemetry.sample import validate
+    from p3dof.exceptions import TelemetryError
+    from p3dof.telemetry import ReplaySource, open_source
+    from p3dof.telemetry.sample import validate
 
     try:
         src = open_source(_recording_url(text))
@@ -621,10 +621,10 @@ def _add_view_host(p: argparse.ArgumentParser) -> None:
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Replay a recorded run directory (its motors.csv) in the live view."""
-    from ..controls import Controls
-    from ..view.hub import ViewHub
-    from ..view.replay import RunReplay
-    from ..view.server import ViewServer
+    from p3dof.runtime.controls import Controls
+    from p3dof.view.hub import ViewHub
+    from p3dof.view.replay import RunReplay
+    from p3dof.view.server import ViewServer
 
     explicit = getattr(args, "rig", None) is not None or any(
         getattr(args, k, None) is not None for k in ("R", "r", "l1", "l2", "motor_limit")
@@ -663,10 +663,10 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from ..telemetry import open_recording, open_source, record, sample_row
+    from p3dof.telemetry import open_recording, open_source, record, sample_row
 
     src = open_source(args.source)
-    from ..telemetry.auto import AutoSource
+    from p3dof.telemetry.auto import AutoSource
 
     if isinstance(src, AutoSource):  # say what it found
         src.on_detect.append(lambda a: say(f"auto: found {a.game} on {a.where} ({a.chosen_url}); recording it"))
@@ -680,7 +680,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_fake_ac(args: argparse.Namespace) -> int:
-    from ..telemetry.fake_ac import FakeACServer
+    from p3dof.telemetry.fake_ac import FakeACServer
 
     srv = FakeACServer(args.host, args.port, rate=args.rate)
     print(f"fake Assetto Corsa server replaying the bundled session at {args.rate:g} Hz; connect with:", flush=True)
@@ -700,7 +700,7 @@ def cmd_dcs_export(args: argparse.Namespace) -> int:
     """Copy the bundled DCS exporter into DCS's Scripts folder (or say where it is)."""
     import shutil
 
-    from ..telemetry.dcs import DCS_EXPORT_LUA
+    from p3dof.telemetry.dcs import DCS_EXPORT_LUA
 
     line = "dofile(lfs.writedir()..[[Scripts\\p3dof_export.lua]])"
     if args.to is None:
@@ -724,15 +724,15 @@ def cmd_dcs_export(args: argparse.Namespace) -> int:
 
 def cmd_fake_game(args: argparse.Namespace) -> int:
     """Stream the bundled session in a game's UDP format (``ac``: the fake AC server)."""
-    from ..telemetry.fake import FAKE_GAMES, FakeUdpSender
+    from p3dof.telemetry.fake import FAKE_GAMES, FakeUdpSender
 
     if args.game == "ac":
         args.port = 9996 if args.port is None else args.port
         args.rate = args.rate or 100.0
         return cmd_fake_ac(args)
     if args.game == "gt7":  # a console: it answers the heartbeat, then streams
-        from ..telemetry.fake_gt7 import FakeGT7Console
-        from ..telemetry.gt7 import CONSOLE_PORT
+        from p3dof.telemetry.fake_gt7 import FakeGT7Console
+        from p3dof.telemetry.gt7 import CONSOLE_PORT
 
         if args.rate is not None or args.layout is not None or args.dir is not None:
             raise InvalidInputError(
@@ -757,13 +757,13 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         )
     if args.layout is not None and args.game != "generic-udp":
         raise InvalidInputError("--layout", args.layout, "only for generic-udp")
-    from ..telemetry.fake_shm import SHM_GAMES, FakeSharedMemoryGame
+    from p3dof.telemetry.fake_shm import SHM_GAMES, FakeSharedMemoryGame
 
     if args.game == "ibt":  # a file, not a stream: the bundled session as an iRacing .ibt file
         import tempfile
 
-        from ..telemetry.iracing import write_ibt
-        from ..telemetry.replay import SAMPLE_PATH, read_recording
+        from p3dof.telemetry.iracing import write_ibt
+        from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
 
         directory = args.dir or tempfile.gettempdir()
         if not os.path.isdir(directory):
@@ -812,7 +812,7 @@ def _serve(fake: Any, duration: float | None, report: Any) -> int:
 
 
 def _add_run_args(p: argparse.ArgumentParser, with_source: bool) -> None:
-    from ..telemetry import SOURCES
+    from p3dof.telemetry import SOURCES
 
     if with_source:
         p.add_argument(
@@ -947,7 +947,7 @@ def add_parsers(sub: Any) -> None:
         help="share of the motor range to keep unused (0.1)",
     )
     p.add_argument("--duration", type=positive, metavar="S", help="tune on the first S seconds only")
-    from ._common import add_parallel_args
+    from p3dof.cli._common import add_parallel_args
 
     add_parallel_args(p)
     add_rig_arg(p)
@@ -979,12 +979,12 @@ def add_parsers(sub: Any) -> None:
     )
     p.set_defaults(func=cmd_record)
 
-    from ..telemetry.fake import FAKE_GAMES
+    from p3dof.telemetry.fake import FAKE_GAMES
 
     p = sub.add_parser(
         "fake-game", help="stream the bundled session in a game's own UDP format (try run --source without the game)"
     )
-    from ..telemetry.fake_shm import SHM_GAMES
+    from p3dof.telemetry.fake_shm import SHM_GAMES
 
     p.add_argument("game", choices=["ac", "gt7", *FAKE_GAMES, *SHM_GAMES, "ibt"], help="which game's format")
     p.add_argument("--host", default="127.0.0.1", help="where to send (ac, gt7: where to listen); default 127.0.0.1")

@@ -8,8 +8,8 @@ import json
 import sys
 from typing import Any
 
-from ..exceptions import InvalidInputError, OutputError
-from ._common import EXIT_OK, add_rig_arg, integer, positive, ranged, rig_from_args, say
+from p3dof.cli._common import EXIT_OK, add_rig_arg, integer, positive, ranged, rig_from_args, say
+from p3dof.exceptions import InvalidInputError, OutputError
 
 __all__ = ["add_parsers", "cmd_design", "cmd_motors", "cmd_size"]
 
@@ -19,10 +19,10 @@ def _motion(args: argparse.Namespace, url: str, profile: Any) -> Any:
     motion the fix search re-runs for each candidate)."""
     import numpy as np
 
-    from ..kinematics import Platform
-    from ..pipeline import Pipeline
-    from ..sinks import SimulatedMotors
-    from ..telemetry import open_source
+    from p3dof.model.kinematics import Platform
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.runtime.sinks import SimulatedMotors
+    from p3dof.telemetry import open_source
 
     def run(rig: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pipe = Pipeline(
@@ -42,14 +42,14 @@ def _motion(args: argparse.Namespace, url: str, profile: Any) -> Any:
 def cmd_size(args: argparse.Namespace) -> int:
     """A recording through the cueing, IK and motor model, then the dynamics: a verdict per motor,
     and (when it is not OK) the fix, re-run and verified: what to buy."""
-    from ..cueing import load_profile
-    from ..kinematics import Platform
-    from ..outputs import check_output_dir, check_output_file
-    from ..pipeline import Pipeline
-    from ..rig import template
-    from ..sinks import SimulatedMotors
-    from ..torque import assess_run, plot_torque, search_fix
-    from .runtime import _recording_url, open_recording_source
+    from p3dof.cli.runtime import _recording_url, open_recording_source
+    from p3dof.cueing.washout import load_profile
+    from p3dof.model.kinematics import Platform
+    from p3dof.model.rig import template
+    from p3dof.outputs import check_output_dir, check_output_file
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.runtime.sinks import SimulatedMotors
+    from p3dof.sizing.torque import assess_run, plot_torque, search_fix
 
     out = check_output_dir(args.out) if args.out else None  # before minutes of work
     write_fix = None
@@ -131,7 +131,7 @@ def cmd_size(args: argparse.Namespace) -> int:
 
 def cmd_motors(args: argparse.Namespace) -> int:
     """The motor library (datasheet motors for [motor]), with sources and curves."""
-    from ..motorlib import library
+    from p3dof.model.motorlib import library
 
     lib = library()
     if args.json:
@@ -169,8 +169,8 @@ def cmd_motors(args: argparse.Namespace) -> int:
 def _bounds(args: argparse.Namespace, g: Any) -> Any:
     import math
 
-    from ..design import Bounds
-    from ..exceptions import InvalidInputError
+    from p3dof.exceptions import InvalidInputError
+    from p3dof.sizing.design import Bounds
 
     def pair(flag: str, value: float, scale: float) -> tuple[float, float]:
         given = getattr(args, flag)
@@ -200,10 +200,10 @@ def cmd_design(args: argparse.Namespace) -> int:
     import csv
     import math
 
-    from ..design import OBJECTIVES, plot_pareto, rig_text, sweep
-    from ..exceptions import InvalidInputError
-    from ..outputs import check_output_dir
-    from ._common import parallel_kwargs
+    from p3dof.cli._common import parallel_kwargs
+    from p3dof.exceptions import InvalidInputError
+    from p3dof.outputs import check_output_dir
+    from p3dof.sizing.design import OBJECTIVES, plot_pareto, rig_text, sweep
 
     out = check_output_dir(args.out)
     rig = rig_from_args(args)
@@ -346,7 +346,7 @@ def _add_payload_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: Any) -> None:
-    from .runtime import add_recording_arg
+    from p3dof.cli.runtime import add_recording_arg
 
     p = sub.add_parser(
         "size",
@@ -411,7 +411,7 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="pareto.png, candidates.csv, candidate-K.toml")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    from ._common import add_parallel_args
+    from p3dof.cli._common import add_parallel_args
 
     add_parallel_args(p)
     add_rig_arg(p)

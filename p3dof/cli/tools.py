@@ -7,13 +7,14 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ._common import add_rig_arg, emit, rig_from_args
+from p3dof.cli._common import add_rig_arg, emit, rig_from_args
 
 
 def cmd_scene(args: argparse.Namespace) -> int:
-    from .. import reference, scene
-    from ..geometry import TABLE_I
-    from ..kinematics import Platform
+    from p3dof.engines import reference
+    from p3dof.model.geometry import TABLE_I
+    from p3dof.model.kinematics import Platform
+    from p3dof.view import scene
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -43,15 +44,15 @@ def cmd_scene(args: argparse.Namespace) -> int:
 
 
 def cmd_reference_poses(args: argparse.Namespace) -> int:
-    from .. import reference
+    from p3dof.engines import reference
 
     return emit(reference.dump(reference.generate()), args.out)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from ..bench import run_bench, write_plots
-    from ..outputs import check_output_dir
-    from ._common import say
+    from p3dof.cli._common import say
+    from p3dof.outputs import check_output_dir
+    from p3dof.studies.bench import run_bench, write_plots
 
     out = check_output_dir(args.out) if args.out else None
     report = run_bench(

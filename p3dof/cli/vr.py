@@ -11,14 +11,14 @@ import sys
 import time
 from typing import Any
 
-from ..exceptions import InvalidInputError
-from ._common import EXIT_OK, add_rig_arg, positive, rig_from_args
+from p3dof.cli._common import EXIT_OK, add_rig_arg, positive, rig_from_args
+from p3dof.exceptions import InvalidInputError
 
 
 def cmd_vr_setup(args: argparse.Namespace) -> int:
     """Print the OXRMC settings matching the rig's ``[vr]`` table."""
-    from ..controllers.oxrmc import TRACKERS, CentreOfRotation
-    from ..kinematics import Platform
+    from p3dof.controllers.oxrmc import TRACKERS, CentreOfRotation
+    from p3dof.model.kinematics import Platform
 
     rig = rig_from_args(args)
     tr = TRACKERS[args.tracker]
@@ -58,11 +58,11 @@ def cmd_vr_setup(args: argparse.Namespace) -> int:
     where = f"oxrmc://{tr.name}" if sys.platform == "win32" else f"'oxrmc://{tr.name}?dir=DIR'"
     print(f"then: p3dof run --source URL --pose-out {where}; calibrate OXRMC with the rig at home, facing forward")
     if args.session:
-        from ..controllers.oxrmc import parasitic_motion
-        from ..cueing import load_profile
-        from ..pipeline import Pipeline
-        from ..sinks import SimulatedMotors
-        from ..telemetry import open_source
+        from p3dof.controllers.oxrmc import parasitic_motion
+        from p3dof.cueing.washout import load_profile
+        from p3dof.runtime.pipeline import Pipeline
+        from p3dof.runtime.sinks import SimulatedMotors
+        from p3dof.telemetry import open_source
 
         pipe = Pipeline(
             open_source("sample"),
@@ -88,8 +88,8 @@ def cmd_vr_setup(args: argparse.Namespace) -> int:
 
 
 def _pick_tracker(directory: str | None, name: str) -> str:
-    from ..controllers.oxrmc import TRACKERS
-    from ..telemetry.shm import mapping_file
+    from p3dof.controllers.oxrmc import TRACKERS
+    from p3dof.telemetry.shm import mapping_file
 
     if name != "auto":
         return name
@@ -101,8 +101,8 @@ def _pick_tracker(directory: str | None, name: str) -> str:
 
 
 def _line(rec: Any, tracker: Any, age: float | None) -> str:
-    from ..controllers.oxrmc import oxrmc_rig_pose
-    from ..values import euler_zyx
+    from p3dof.controllers.oxrmc import oxrmc_rig_pose
+    from p3dof.model.values import euler_zyx
 
     def num(v: float, width: int, prec: int) -> str:  # garbage in a file stays one readable line
         return f"{v:+{width}.{prec}f}" if abs(v) < 1e6 else f"{v:+.3e}"
@@ -133,8 +133,8 @@ def _line(rec: Any, tracker: Any, age: float | None) -> str:
 
 def cmd_vr_monitor(args: argparse.Namespace) -> int:
     """Print what OXRMC reads from the mapping, and what it makes of it, until Ctrl-C."""
-    from ..controllers.oxrmc import TRACKERS, MappingReader, oxrmc_rig_pose
-    from ..values import euler_zyx
+    from p3dof.controllers.oxrmc import TRACKERS, MappingReader, oxrmc_rig_pose
+    from p3dof.model.values import euler_zyx
 
     if args.dir is not None and not os.path.isdir(args.dir):
         raise InvalidInputError("DIR", args.dir, "not a folder (the ?dir= of --pose-out 'oxrmc://flypt?dir=DIR')")

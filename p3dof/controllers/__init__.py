@@ -1,4 +1,4 @@
-"""Sinks for controllers people already own (the same :data:`p3dof.sinks.SINKS` registry).
+"""Sinks for controllers people already own (the same :data:`p3dof.runtime.sinks.SINKS` registry).
 
 * :mod:`p3dof.controllers.strings` — ``serial-string://`` and ``udp-string://``: FlyPT Mover /
   SimTools-style output strings (``<A{m1:0-1023}><B{m2:0-1023}>``, decimal or binary), for
@@ -25,15 +25,15 @@ def create_pose_out(url: str, platform: Any = None, cor: Sequence[float] = (0.0,
     """
     from urllib.parse import urlparse
 
-    from ..exceptions import InvalidInputError
+    from p3dof.exceptions import InvalidInputError
 
     scheme = urlparse(url).scheme
     if scheme == "oxrmc":
-        from .oxrmc import OxrmcPoseOut
+        from p3dof.controllers.oxrmc import OxrmcPoseOut
 
         return OxrmcPoseOut(url, platform, cor)
     if scheme == "udp":
-        from .pose_out import PoseOut
+        from p3dof.controllers.pose_out import PoseOut
 
         return PoseOut(url, platform)
     raise InvalidInputError("--pose-out", url, "must be oxrmc://flypt, oxrmc://srs (?dir=DIR) or udp://HOST:PORT")

@@ -75,11 +75,11 @@ from urllib.parse import parse_qs, urlparse
 
 import numpy as np
 
-from ..exceptions import InvalidInputError, OutputError
-from ..kinematics import Platform
-from ..telemetry.shm import mapping_file
-from ..values import FKSolution, Pose, Target, euler_zyx
-from .pose_out import PoseThread
+from p3dof.controllers.pose_out import PoseThread
+from p3dof.exceptions import InvalidInputError, OutputError
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import FKSolution, Pose, Target, euler_zyx
+from p3dof.telemetry.shm import mapping_file
 
 __all__ = [
     "FIELDS",
@@ -223,7 +223,7 @@ class CentreOfRotation:
     """
 
     def __init__(self, platform: Platform, cor: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
-        from ..values import finite_vector
+        from p3dof.model.values import finite_vector
 
         self.cor = finite_vector("[vr] centre of rotation", cor)
         home = platform.forward(platform.inverse(Target()).motor_angles).pose

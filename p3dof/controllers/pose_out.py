@@ -32,9 +32,9 @@ from urllib.parse import parse_qs, urlparse
 
 import numpy as np
 
-from ..exceptions import InvalidInputError, P3dofError
-from ..kinematics import Platform
-from ..values import FKSolution
+from p3dof.exceptions import InvalidInputError, P3dofError
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import FKSolution
 
 __all__ = ["POSE_PACKET", "PoseOut", "PoseThread", "decode_pose"]
 
@@ -161,7 +161,7 @@ class PoseOut(PoseThread):
     """
 
     def __init__(self, url: str, platform: Platform | None = None) -> None:
-        from ..telemetry.base import host_port
+        from p3dof.telemetry.base import host_port
 
         super().__init__(platform)
         u = urlparse(url)

@@ -19,9 +19,9 @@ from __future__ import annotations
 from typing import Any
 from urllib.parse import parse_qs, quote, unquote, urlparse
 
-from ..exceptions import InvalidInputError
-from ..limits import MotorLimits
-from .strings import SerialStringSink
+from p3dof.controllers.strings import SerialStringSink
+from p3dof.exceptions import InvalidInputError
+from p3dof.model.limits import MotorLimits
 
 __all__ = ["ENABLE", "Smc3Sink", "smc3_format"]
 
@@ -39,7 +39,7 @@ class Smc3Sink(SerialStringSink):
     name = "smc3"
 
     def __init__(self, url: str, rig: Any = None, **kw: Any) -> None:
-        from ..rig import Smc3
+        from p3dof.model.rig import Smc3
 
         settings = rig.smc3 if rig is not None else Smc3()
         u = urlparse(url)

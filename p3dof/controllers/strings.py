@@ -32,9 +32,9 @@ from urllib.parse import parse_qs, unquote, urlparse
 
 import numpy as np
 
-from ..exceptions import DeviceError, InvalidInputError
-from ..limits import MotorLimits
-from ..sinks import Sink
+from p3dof.exceptions import DeviceError, InvalidInputError
+from p3dof.model.limits import MotorLimits
+from p3dof.runtime.sinks import Sink
 
 __all__ = ["OutputFormat", "SerialStringSink", "UdpStringSink", "parse_format"]
 
@@ -280,7 +280,7 @@ class UdpStringSink(_StringSink):
     name = "udp-string"
 
     def __init__(self, url: str, rig: Any = None, **kw: Any) -> None:
-        from ..telemetry.base import host_port
+        from p3dof.telemetry.base import host_port
 
         u = urlparse(url)
         q = {k: v[-1] for k, v in parse_qs(u.query, keep_blank_values=True).items()}

@@ -1,7 +1,7 @@
 """Hardware driver: serial protocol (pure functions), pyserial device driver, device emulator."""
 
-from .device import Device, DeviceError, DeviceSink, DeviceTimeout, ProtocolMismatchError
-from .protocol import PROTOCOL_VERSION, Config, Parser, ProtocolError
+from p3dof.driver.device import Device, DeviceError, DeviceSink, DeviceTimeout, ProtocolMismatchError
+from p3dof.driver.protocol import PROTOCOL_VERSION, Config, Parser, ProtocolError
 
 __all__ = [
     "PROTOCOL_VERSION",

@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from ..actuators import Actuator, Actuators, Homing
-from ..exceptions import DeviceError, DeviceLostError, DeviceTimeout, ProtocolMismatchError
-from ..limits import MotorLimits
-from ..sinks import Sink
-from . import protocol as P
+from p3dof.driver import protocol as P
+from p3dof.exceptions import DeviceError, DeviceLostError, DeviceTimeout, ProtocolMismatchError
+from p3dof.model.actuators import Actuator, Actuators, Homing
+from p3dof.model.limits import MotorLimits
+from p3dof.runtime.sinks import Sink
 
 log = logging.getLogger("p3dof.driver")
 
@@ -132,7 +132,7 @@ class Device:
         url: pyserial URL: ``/dev/ttyACM0``, ``COM3``, ``/dev/pts/5`` (emulator), ``socket://127.0.0.1:5555``.
         baudrate: Serial speed (ignored by sockets and ptys).
         config: Device configuration sent after the handshake.
-        limits: The safety clamp (:class:`p3dof.limits.MotorLimits`: position [rad], also sent as
+        limits: The safety clamp (:class:`p3dof.model.limits.MotorLimits`: position [rad], also sent as
             the device soft limit, and rate [rad/s]); default the paper's motors (+-45 deg, 180 deg/s).
         reset_wait: Seconds to wait after opening for the UNO's bootloader (default 2.0 on real
             serial ports, 0 otherwise).
@@ -145,7 +145,7 @@ class Device:
         retries: A command without an answer within ``retry_interval`` is sent again, up to this
             many times, with the same SEQ (the device answers a repeat without acting twice).
         retry_interval: Wait for a command's answer before repeating it [s].
-        homing: Where crank 0 is and how to home (:class:`p3dof.actuators.Homing`, crank angles):
+        homing: Where crank 0 is and how to home (:class:`p3dof.model.actuators.Homing`, crank angles):
             on a protocol v3 link the host sends each motor's home (``actuators.to_steps(0)``: the
             rig's zero offsets) and the homing figures in steps (SET_HOME), so the device's park,
             homing, watchdog ease and HOMED are at crank 0; sent again when the zero offsets change
@@ -244,7 +244,7 @@ class Device:
 
     @classmethod
     def from_rig(cls, rig: Any, url: str | None = None, **kw: Any) -> Device:
-        """A device configured from a :class:`p3dof.rig.Rig`: its link, limits and actuators."""
+        """A device configured from a :class:`p3dof.model.rig.Rig`: its link, limits and actuators."""
         lk = rig.link
         port = url or lk.port
         if not port:
@@ -875,7 +875,7 @@ class DeviceSink(Sink):
         url: The device's pyserial URL.
         grace: A link down for longer than this [s] raises :class:`DeviceLostError` from
             :meth:`write` (the pipeline ends the run: the platform's state is unknown).
-        rig: A :class:`p3dof.rig.Rig`: actuators, link settings and the device watchdog come from it.
+        rig: A :class:`p3dof.model.rig.Rig`: actuators, link settings and the device watchdog come from it.
         **kw: Further :class:`Device` arguments.
     """
 

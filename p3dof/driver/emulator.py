@@ -23,8 +23,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..motor import StepperBank, StepperSettings
-from . import protocol as P
+from p3dof.driver import protocol as P
+from p3dof.runtime.motor import StepperBank, StepperSettings
 
 FIRMWARE_VERSION = (0, 3, 0)
 MAX_STEP_RATE = 25_000

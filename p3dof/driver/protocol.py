@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import ProtocolError as ProtocolError  # re-exported: P.ProtocolError
+from p3dof.exceptions import ProtocolError as ProtocolError  # re-exported: P.ProtocolError
 
 PROTOCOL_VERSION = 3
 """The version this host speaks; v2 adds the device's maximum step rate to HELLO_REPLY, v3 the

@@ -15,16 +15,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..geometry import TABLE_I, PlatformGeometry
-from ..kinematics import Platform
-from ..registry import Registry
-from ..values import Pose
-from .base import EngineModel, gauss_newton, joint_configuration, pose_from_homogeneous
-from .constraints import LoopConstraint, parse_constraints, read_urdf_text
+from p3dof.engines.base import EngineModel, gauss_newton, joint_configuration, pose_from_homogeneous
+from p3dof.engines.constraints import LoopConstraint, parse_constraints, read_urdf_text
+from p3dof.model.geometry import TABLE_I, PlatformGeometry
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import Pose
+from p3dof.registry import Registry
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .mujoco import MujocoModel
-    from .pinocchio import PinocchioModel
+    from p3dof.engines.mujoco import MujocoModel
+    from p3dof.engines.pinocchio import PinocchioModel
 
 __all__ = [
     "ENGINES",
@@ -42,7 +42,7 @@ __all__ = [
 ]
 
 ENGINES: Registry[type[EngineModel]] = Registry("engine")
-ENGINES.add("paper", "p3dof.kinematics:Platform", help="Newton on the paper's eq. (13)")
+ENGINES.add("paper", "p3dof.model.kinematics:Platform", help="Newton on the paper's eq. (13)")
 ENGINES.add("pinocchio", "p3dof.engines.pinocchio:PinocchioModel", ("pinocchio",), "URDF + point-anchor closures")
 ENGINES.add("mujoco", "p3dof.engines.mujoco:MujocoModel", ("mujoco",), "URDF + connect equalities")
 
@@ -50,11 +50,11 @@ ENGINES.add("mujoco", "p3dof.engines.mujoco:MujocoModel", ("mujoco",), "URDF + c
 def __getattr__(name: str) -> object:
     # the engine classes import their (heavy) libraries only when used
     if name == "PinocchioModel":
-        from .pinocchio import PinocchioModel
+        from p3dof.engines.pinocchio import PinocchioModel
 
         return PinocchioModel
     if name == "MujocoModel":
-        from .mujoco import MujocoModel
+        from p3dof.engines.mujoco import MujocoModel
 
         return MujocoModel
     raise AttributeError(name)

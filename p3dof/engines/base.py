@@ -1,7 +1,7 @@
 """What the engines share: the joint layout, loop closing by Gauss-Newton, assembly from home.
 
 An engine model (:class:`EngineModel`) holds a URDF, the geometry it was made from, and its joint
-indices (checked against the one joint table in :mod:`p3dof.description`). Subclasses provide
+indices (checked against the one joint table in :mod:`p3dof.model.description`). Subclasses provide
 ``close_loops(q)`` — move only the passive joints until the closures hold — and the frame queries;
 ``assemble``/``forward`` are written once here.
 """
@@ -17,11 +17,11 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..description import BALL_JOINTS, KNEE_JOINTS, MOTOR_JOINTS, PASSIVE_JOINTS, generate_urdf
-from ..exceptions import AssemblyError, DescriptionError, InvalidInputError
-from ..geometry import PlatformGeometry
-from ..values import Pose, euler_zyx, rotation_zyx
-from .constraints import LoopConstraint, read_urdf_text
+from p3dof.engines.constraints import LoopConstraint, read_urdf_text
+from p3dof.exceptions import AssemblyError, DescriptionError, InvalidInputError
+from p3dof.model.description import BALL_JOINTS, KNEE_JOINTS, MOTOR_JOINTS, PASSIVE_JOINTS, generate_urdf
+from p3dof.model.geometry import PlatformGeometry
+from p3dof.model.values import Pose, euler_zyx, rotation_zyx
 
 E = TypeVar("E", bound="EngineModel")
 
@@ -31,7 +31,7 @@ __all__ = ["EngineModel", "gauss_newton", "joint_configuration", "pose_from_homo
 def joint_configuration(
     geometry: PlatformGeometry, motor_angles: ArrayLike, knee_angles: ArrayLike, plate_rotation: ArrayLike
 ) -> np.ndarray:
-    """Full joint vector q (order :data:`p3dof.description.JOINT_NAMES`) from motor and knee angles
+    """Full joint vector q (order :data:`p3dof.model.description.JOINT_NAMES`) from motor and knee angles
     and the plate orientation, with the ball angles computed analytically (no engine needed).
 
     The ball's zero frame is Rz(azimuth_1) Ry(theta_11 + theta_12 - home elevation); the ball
@@ -49,7 +49,7 @@ def joint_configuration(
 
 
 def pose_from_homogeneous(T: np.ndarray, home_height: float) -> Pose:
-    """Plate :class:`~p3dof.values.Pose` from a 4x4 world placement."""
+    """Plate :class:`~p3dof.model.values.Pose` from a 4x4 world placement."""
     roll, pitch, yaw = euler_zyx(T[:3, :3])
     p = T[:3, 3]
     return Pose(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw, float(p[2] - home_height))

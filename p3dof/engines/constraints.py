@@ -12,7 +12,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..exceptions import DescriptionError
+from p3dof.exceptions import DescriptionError
 
 __all__ = ["SUPPORTED_CONSTRAINT_TYPES", "LoopConstraint", "parse_constraints", "read_urdf_text"]
 

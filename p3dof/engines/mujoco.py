@@ -12,12 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from ..description import MOTOR_JOINTS, strip_mesh_visuals
-from ..exceptions import DescriptionError
-from ..geometry import PlatformGeometry
-from ..values import Pose
-from .base import EngineModel, gauss_newton, pose_from_homogeneous
-from .constraints import parse_constraints
+from p3dof.engines.base import EngineModel, gauss_newton, pose_from_homogeneous
+from p3dof.engines.constraints import parse_constraints
+from p3dof.exceptions import DescriptionError
+from p3dof.model.description import MOTOR_JOINTS, strip_mesh_visuals
+from p3dof.model.geometry import PlatformGeometry
+from p3dof.model.values import Pose
 
 __all__ = ["MujocoModel", "equality_residual"]
 

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import DescriptionError
-from ..geometry import PlatformGeometry
-from ..values import Pose
-from .base import EngineModel, gauss_newton, pose_from_homogeneous
-from .constraints import parse_constraints
+from p3dof.engines.base import EngineModel, gauss_newton, pose_from_homogeneous
+from p3dof.engines.constraints import parse_constraints
+from p3dof.exceptions import DescriptionError
+from p3dof.model.geometry import PlatformGeometry
+from p3dof.model.values import Pose
 
 __all__ = ["PinocchioModel"]
 

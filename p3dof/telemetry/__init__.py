@@ -33,10 +33,18 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..registry import Registry
-from .base import Source, SourceStats
-from .replay import SAMPLE_PATH, ReplaySource, open_recording, read_recording, record, sample_row, write_recording
-from .sample import CSV_COLUMNS, GameState, TelemetryError, TelemetrySample, validate
+from p3dof.registry import Registry
+from p3dof.telemetry.base import Source, SourceStats
+from p3dof.telemetry.replay import (
+    SAMPLE_PATH,
+    ReplaySource,
+    open_recording,
+    read_recording,
+    record,
+    sample_row,
+    write_recording,
+)
+from p3dof.telemetry.sample import CSV_COLUMNS, GameState, TelemetryError, TelemetrySample, validate
 
 __all__ = [
     "CSV_COLUMNS",

@@ -15,9 +15,9 @@ import struct
 import time
 from typing import Any
 
-from .base import Source, host_port, log, udp_socket
-from .sample import DEFAULT_SIGNS, AxisSigns, G, GameState, TelemetryError, TelemetrySample
-from .shm import SharedMemorySource
+from p3dof.telemetry.base import Source, host_port, log, udp_socket
+from p3dof.telemetry.sample import DEFAULT_SIGNS, AxisSigns, G, GameState, TelemetryError, TelemetrySample
+from p3dof.telemetry.shm import SharedMemorySource
 
 __all__ = [
     "AC_PORT",

@@ -27,8 +27,8 @@ from collections.abc import Callable
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from .base import Source, SourceStats, UdpListener, host_port, log, receive_all, udp_socket
-from .sample import TelemetryError, TelemetrySample
+from p3dof.telemetry.base import Source, SourceStats, UdpListener, host_port, log, receive_all, udp_socket
+from p3dof.telemetry.sample import TelemetryError, TelemetrySample
 
 __all__ = ["LOCK_AFTER", "SHM_GAMES", "UDP_GAMES", "AutoSource"]
 
@@ -96,7 +96,7 @@ class AutoSource(Source):
         Raises:
             InvalidInputError: An unknown setting.
         """
-        from ..exceptions import InvalidInputError
+        from p3dof.exceptions import InvalidInputError
 
         q = parse_qs(urlparse(url).query) if "://" in url else {}
         unknown = set(q) - {"dir", "gt7", "host"}
@@ -153,7 +153,7 @@ class AutoSource(Source):
         Raises:
             TelemetryError: ``unavailable`` when no port could be bound and no shared memory is polled.
         """
-        from . import SOURCES
+        from p3dof.telemetry import SOURCES
 
         if self._sockets or self.chosen is not None:
             return
@@ -168,7 +168,7 @@ class AutoSource(Source):
                     log.warning("auto: %s; skipping port %d", e, port)
                     continue
             if scheme == "gt7":
-                from .gt7 import CONSOLE_PORT, GT7Source
+                from p3dof.telemetry.gt7 import CONSOLE_PORT, GT7Source
 
                 consoles = [host_port(c, CONSOLE_PORT) for c in self.consoles]
                 cand: UdpListener = GT7Source(self.host, port, f"gt7://?listen={port}", consoles)

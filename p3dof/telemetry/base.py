@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from .sample import TelemetryError, TelemetrySample, validate
+from p3dof.telemetry.sample import TelemetryError, TelemetrySample, validate
 
 log = logging.getLogger("p3dof.telemetry")
 

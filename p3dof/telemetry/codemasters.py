@@ -37,9 +37,9 @@ from __future__ import annotations
 
 import struct
 
-from .base import UdpListener
-from .f1 import WorldVectorKinematics
-from .sample import GameState, TelemetryError, TelemetrySample
+from p3dof.telemetry.base import UdpListener
+from p3dof.telemetry.f1 import WorldVectorKinematics
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample
 
 __all__ = ["CODEMASTERS_SIZES", "CodemastersSource", "decode_codemasters", "encode_codemasters"]
 

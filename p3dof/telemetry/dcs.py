@@ -23,9 +23,9 @@ from __future__ import annotations
 import math
 import time
 
-from .base import UdpListener
-from .flight import FlightKinematics
-from .sample import GameState, TelemetryError, TelemetrySample
+from p3dof.telemetry.base import UdpListener
+from p3dof.telemetry.flight import FlightKinematics
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample
 
 __all__ = ["DCS_EXPORT_LUA", "EARTH_RADIUS", "DcsSource", "encode_dcs"]
 

@@ -37,9 +37,9 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from .base import UdpListener, host_port
-from .f1 import WorldVectorKinematics
-from .sample import TelemetryError, TelemetrySample
+from p3dof.telemetry.base import UdpListener, host_port
+from p3dof.telemetry.f1 import WorldVectorKinematics
+from p3dof.telemetry.sample import TelemetryError, TelemetrySample
 
 __all__ = [
     "WRC_CHANNELS",
@@ -110,7 +110,7 @@ class WrcLayout:
     """A packet layout: channel names and types in order (packed little-endian)."""
 
     def __init__(self, channels: list[tuple[str, str]] | tuple[tuple[str, str], ...], where: str = "built-in") -> None:
-        from ..exceptions import InvalidInputError
+        from p3dof.exceptions import InvalidInputError
 
         bad = [f"{c} ({t})" for c, t in channels if t not in TYPES]
         if bad:
@@ -146,7 +146,7 @@ DEFAULT_LAYOUT = WrcLayout(WRC_CHANNELS)
 
 
 def _read_json(path: Path) -> Any:
-    from ..exceptions import InvalidInputError
+    from p3dof.exceptions import InvalidInputError
 
     try:
         raw = path.read_bytes()
@@ -171,7 +171,7 @@ def layout_from_game_files(
         InvalidInputError: A file missing or malformed, a channel not in channels.json, a packet
             the structure does not have, a structure without the motion channels.
     """
-    from ..exceptions import InvalidInputError
+    from p3dof.exceptions import InvalidInputError
 
     d = Path(telemetry_dir)
     chan_path = d / "readme" / "channels.json"
@@ -240,7 +240,7 @@ def decode_eawrc(data: bytes, layout: WrcLayout, kin: WorldVectorKinematics) -> 
     vel = (v["vehicle_velocity_x"], v["vehicle_velocity_y"], v["vehicle_velocity_z"])
     fwd = (v["vehicle_forward_direction_x"], v["vehicle_forward_direction_y"], v["vehicle_forward_direction_z"])
     left = (v["vehicle_left_direction_x"], v["vehicle_left_direction_y"], v["vehicle_left_direction_z"])
-    from .sample import GameState
+    from p3dof.telemetry.sample import GameState
 
     # the world: X left, Y up, Z forward (right-handed): a heading to the left is atan2(x, z)
     s = kin.sample(
@@ -280,7 +280,7 @@ class EAWrcSource(UdpListener):
 
     @classmethod
     def from_url(cls, url: str, **kw: Any) -> EAWrcSource:
-        from ..exceptions import InvalidInputError
+        from p3dof.exceptions import InvalidInputError
 
         u = urlparse(url)
         q = parse_qs(u.query)

@@ -30,8 +30,8 @@ from __future__ import annotations
 import math
 import struct
 
-from .base import UdpListener
-from .sample import GameState, TelemetryError, TelemetrySample, require_finite
+from p3dof.telemetry.base import UdpListener
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample, require_finite
 
 __all__ = [
     "F1_FORMATS",

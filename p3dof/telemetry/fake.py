@@ -18,17 +18,17 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..exceptions import InvalidInputError
-from .fake_ac import FakeUdpGame
-from .generic import encode_generic, parse_layout
-from .replay import SAMPLE_PATH, read_recording
-from .sample import GameState, TelemetrySample
+from p3dof.exceptions import InvalidInputError
+from p3dof.telemetry.fake_ac import FakeUdpGame
+from p3dof.telemetry.generic import encode_generic, parse_layout
+from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
+from p3dof.telemetry.sample import GameState, TelemetrySample
 
 __all__ = ["FAKE_GAMES", "FakeGame", "FakeUdpSender"]
 
 
 def _forza(s: TelemetrySample) -> bytes:
-    from .forza import encode_forza
+    from p3dof.telemetry.forza import encode_forza
 
     ax, ay, az = s.accel
     wx, wy, wz = s.angular_velocity
@@ -45,7 +45,7 @@ def _forza(s: TelemetrySample) -> bytes:
 
 
 def _outsim(s: TelemetrySample) -> bytes:
-    from .outsim import encode_outsim
+    from p3dof.telemetry.outsim import encode_outsim
 
     h = s.orientation[2]
     fwd = (-math.sin(h), math.cos(h))  # car forward and left in (east, north), as the decoder has them
@@ -124,7 +124,7 @@ class _F1Car(_WorldCar):
         self.fmt = fmt
 
     def __call__(self, s: TelemetrySample) -> bytes:
-        from .f1 import encode_f1_motion
+        from p3dof.telemetry.f1 import encode_f1_motion
 
         self.step(s)
         f, left = self.R[:, 0], self.R[:, 1]
@@ -144,7 +144,7 @@ class _CodemastersCar(_WorldCar):
     """DiRT extradata=3 packets: the same world vectors as F1, as 66 floats."""
 
     def __call__(self, s: TelemetrySample) -> bytes:
-        from .codemasters import encode_codemasters
+        from p3dof.telemetry.codemasters import encode_codemasters
 
         self.step(s)
         f, left = self.R[:, 0], self.R[:, 1]
@@ -160,7 +160,7 @@ class _EAWrcCar(_WorldCar):
         self.n = 0
 
     def __call__(self, s: TelemetrySample) -> bytes:
-        from .eawrc import encode_eawrc
+        from p3dof.telemetry.eawrc import encode_eawrc
 
         self.step(s)
 
@@ -185,7 +185,7 @@ class _XPlane(_WorldCar):
         self.xp12 = xp12
 
     def __call__(self, s: TelemetrySample) -> bytes:
-        from .xplane import KT, encode_xplane, gloads_of
+        from p3dof.telemetry.xplane import KT, encode_xplane, gloads_of
 
         self.step(s)
         psi, theta, phi, (vn, ve, vd) = self.aviation()
@@ -209,7 +209,7 @@ class _Dcs(_WorldCar):
     LAT0, LON0, ALT0 = 41.9, 41.8, 1500.0
 
     def __call__(self, s: TelemetrySample) -> bytes:
-        from .dcs import EARTH_RADIUS, encode_dcs
+        from p3dof.telemetry.dcs import EARTH_RADIUS, encode_dcs
 
         self.step(s)
         if s.state == GameState.MENU:
@@ -233,7 +233,7 @@ class _PCars2:
         self.last: GameState | None = None
 
     def __call__(self, s: TelemetrySample) -> list[bytes]:
-        from .pcars2 import encode_pcars2_state, encode_pcars2_telemetry, iso_to_pcars2
+        from p3dof.telemetry.pcars2 import encode_pcars2_state, encode_pcars2_telemetry, iso_to_pcars2
 
         acc, w, ori = iso_to_pcars2(s)
         out = []

@@ -15,9 +15,9 @@ import threading
 import time
 from typing import TypeVar
 
-from . import assetto_corsa as dec
-from .replay import SAMPLE_PATH, read_recording
-from .sample import G, TelemetrySample
+from p3dof.telemetry import assetto_corsa as dec
+from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
+from p3dof.telemetry.sample import G, TelemetrySample
 
 
 class FakeUdpGame:

@@ -15,11 +15,11 @@ from __future__ import annotations
 import socket
 import time
 
-from .fake import _WorldCar
-from .fake_ac import FakeUdpGame
-from .gt7 import CONSOLE_PORT, FLAG_LOADING, FLAG_ON_TRACK, FLAG_PAUSED, encode_gt7
-from .replay import SAMPLE_PATH, read_recording
-from .sample import GameState, TelemetrySample
+from p3dof.telemetry.fake import _WorldCar
+from p3dof.telemetry.fake_ac import FakeUdpGame
+from p3dof.telemetry.gt7 import CONSOLE_PORT, FLAG_LOADING, FLAG_ON_TRACK, FLAG_PAUSED, encode_gt7
+from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
+from p3dof.telemetry.sample import GameState, TelemetrySample
 
 __all__ = ["RATE", "SILENCE_S", "FakeGT7Console"]
 

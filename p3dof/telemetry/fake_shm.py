@@ -15,11 +15,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import InvalidInputError, OutputError
-from .fake_ac import FakeUdpGame
-from .replay import SAMPLE_PATH, read_recording
-from .sample import G, GameState, TelemetrySample, xleft_yup_zback_from_iso
-from .shm import mapping_file
+from p3dof.exceptions import InvalidInputError, OutputError
+from p3dof.telemetry.fake_ac import FakeUdpGame
+from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
+from p3dof.telemetry.sample import G, GameState, TelemetrySample, xleft_yup_zback_from_iso
+from p3dof.telemetry.shm import mapping_file
 
 __all__ = ["SHM_GAMES", "FakeSharedMemoryGame"]
 
@@ -43,7 +43,7 @@ class _AC(_Writer):
     STATUS = {GameState.DRIVING: 2, GameState.IN_PIT: 2, GameState.PAUSED: 3, GameState.MENU: 0}
 
     def write(self, s: TelemetrySample) -> None:
-        from .assetto_corsa import AC_PHYSICS_FIELDS as F
+        from p3dof.telemetry.assetto_corsa import AC_PHYSICS_FIELDS as F
 
         ax, ay, az = s.accel
         wx, wy, wz = s.angular_velocity
@@ -69,7 +69,7 @@ class _RF2(_Writer):
     SLOTS = (3, 5, PLAYER)  # mIDs slot by slot
 
     def write(self, s: TelemetrySample) -> None:
-        from .rfactor2 import HEADER, RF2_SCORING, RF2_TELEMETRY, encode_rf2_page, encode_rf2_scoring
+        from p3dof.telemetry.rfactor2 import HEADER, RF2_SCORING, RF2_TELEMETRY, encode_rf2_page, encode_rf2_scoring
 
         if s.state != GameState.DRIVING:
             return  # rF2 stops updating while paused
@@ -103,7 +103,7 @@ class _R3E(_Writer):
     major, minor = 3, 5
 
     def write(self, s: TelemetrySample) -> None:
-        from .raceroom import encode_r3e_page
+        from p3dof.telemetry.raceroom import encode_r3e_page
 
         acc, w = xleft_yup_zback_from_iso(s.accel, s.angular_velocity)
         page = encode_r3e_page(
@@ -125,7 +125,7 @@ class _IRacing(_Writer):
     rate = 60.0
 
     def write(self, s: TelemetrySample) -> None:
-        from .iracing import row_of, write_irsdk
+        from p3dof.telemetry.iracing import row_of, write_irsdk
 
         row = row_of(s)
         page = write_irsdk([row], disk=False, tick=self.n + 10)
@@ -148,7 +148,7 @@ class _SCS(_Writer):
         self.last: float | None = None
 
     def write(self, s: TelemetrySample) -> None:
-        from .scs import PAGE, encode_scs_page
+        from p3dof.telemetry.scs import PAGE, encode_scs_page
 
         paused = s.state != GameState.DRIVING
         if self.last is not None and not paused and 0 < s.t - self.last < 1.0:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from .sample import GameState, TelemetrySample, require_finite
+from p3dof.telemetry.sample import GameState, TelemetrySample, require_finite
 
 __all__ = ["FlightKinematics", "body_from_ned", "ned_from_body", "wrap_pi"]
 

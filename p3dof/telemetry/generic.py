@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from ..exceptions import InvalidInputError
-from .base import Source, UdpListener, host_port
-from .sample import GameState, TelemetryError, TelemetrySample, require_finite
+from p3dof.exceptions import InvalidInputError
+from p3dof.telemetry.base import Source, UdpListener, host_port
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample, require_finite
 
 __all__ = ["FIELDS", "GenericLayout", "GenericUdpSource", "encode_generic", "parse_layout"]
 

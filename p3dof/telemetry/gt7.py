@@ -53,9 +53,9 @@ import time
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from .base import UdpListener, host_port, log
-from .f1 import WorldVectorKinematics
-from .sample import GameState, TelemetryError, TelemetrySample, require_finite
+from p3dof.telemetry.base import UdpListener, host_port, log
+from p3dof.telemetry.f1 import WorldVectorKinematics
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample, require_finite
 
 __all__ = [
     "GT7_KEY",
@@ -191,7 +191,7 @@ class GT7Source(UdpListener):
 
     @classmethod
     def from_url(cls, url: str, **kw: Any) -> GT7Source:
-        from ..exceptions import InvalidInputError
+        from p3dof.exceptions import InvalidInputError
 
         u = urlparse(url)
         q = parse_qs(u.query)

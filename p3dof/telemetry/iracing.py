@@ -49,10 +49,10 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
 
-from ..files import require_regular_file
-from .replay import ReplaySource
-from .sample import G, GameState, TelemetryError, TelemetrySample, validate
-from .shm import SharedMemorySource
+from p3dof.files import require_regular_file
+from p3dof.telemetry.replay import ReplaySource
+from p3dof.telemetry.sample import G, GameState, TelemetryError, TelemetrySample, validate
+from p3dof.telemetry.shm import SharedMemorySource
 
 __all__ = [
     "IRSDK_MAP",
@@ -335,7 +335,7 @@ def write_ibt(path: str | os.PathLike, samples: list[TelemetrySample]) -> Path:
     Raises:
         OutputError: The file cannot be written.
     """
-    from ..exceptions import OutputError
+    from p3dof.exceptions import OutputError
 
     p = Path(path)
     try:

@@ -8,8 +8,8 @@ from __future__ import annotations
 import math
 import struct
 
-from .base import UdpListener
-from .sample import TelemetryError, TelemetrySample, require_finite
+from p3dof.telemetry.base import UdpListener
+from p3dof.telemetry.sample import TelemetryError, TelemetrySample, require_finite
 
 __all__ = ["OUTSIM", "OutSimSource", "decode_outsim", "encode_outsim"]
 

@@ -49,8 +49,8 @@ import math
 import struct
 import time
 
-from .base import UdpListener, log
-from .sample import (
+from p3dof.telemetry.base import UdpListener, log
+from p3dof.telemetry.sample import (
     GameState,
     TelemetryError,
     TelemetrySample,

@@ -40,8 +40,8 @@ import struct
 from dataclasses import dataclass
 from typing import Any
 
-from .sample import GameState, TelemetryError, TelemetrySample, iso_from_xleft_yup_zback
-from .shm import SharedMemorySource
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample, iso_from_xleft_yup_zback
+from p3dof.telemetry.shm import SharedMemorySource
 
 __all__ = [
     "R3E_LAYOUTS",

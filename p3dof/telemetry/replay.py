@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import IO, Any
 from urllib.parse import urlparse
 
-from ..outputs import CsvStream
-from .base import Source
-from .sample import CSV_COLUMNS, EXTRA_COLUMNS, GameState, TelemetryError, TelemetrySample
+from p3dof.files import DATA_DIR
+from p3dof.outputs import CsvStream
+from p3dof.telemetry.base import Source
+from p3dof.telemetry.sample import CSV_COLUMNS, EXTRA_COLUMNS, GameState, TelemetryError, TelemetrySample
 
 __all__ = [
     "SAMPLE_PATH",
@@ -30,7 +31,7 @@ __all__ = [
     "write_recording",
 ]
 
-SAMPLE_PATH = Path(__file__).resolve().parent.parent / "data" / "sample_lap.csv.gz"
+SAMPLE_PATH = DATA_DIR / "sample_lap.csv.gz"
 """The bundled 50 s synthetic driving session."""
 
 

@@ -41,9 +41,9 @@ import math
 import struct
 from typing import Any
 
-from ..exceptions import InvalidInputError
-from .sample import GameState, TelemetryError, TelemetrySample, iso_from_xleft_yup_zback
-from .shm import SharedMemorySource, shm_settings
+from p3dof.exceptions import InvalidInputError
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample, iso_from_xleft_yup_zback
+from p3dof.telemetry.shm import SharedMemorySource, shm_settings
 
 __all__ = [
     "RF2_SCORING",

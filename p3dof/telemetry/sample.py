@@ -6,7 +6,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from ..exceptions import TelemetryError
+from p3dof.exceptions import TelemetryError
 
 __all__ = [
     "CSV_COLUMNS",
@@ -68,7 +68,7 @@ class TelemetrySample:
             [m, compression positive], where the game sends it, else None.
         surface: 0 road, 1 kerb / rumble strip, 2 off the road, where the game says so, else None.
 
-    The optional fields feed :mod:`p3dof.effects` only; recordings keep them in the optional
+    The optional fields feed :mod:`p3dof.cueing.effects` only; recordings keep them in the optional
     columns :data:`EXTRA_COLUMNS` (an empty cell where the game did not send the field).
     """
 

@@ -46,8 +46,8 @@ import math
 import struct
 from typing import Any
 
-from .sample import GameState, TelemetryError, TelemetrySample, require_finite
-from .shm import SharedMemorySource
+from p3dof.telemetry.sample import GameState, TelemetryError, TelemetrySample, require_finite
+from p3dof.telemetry.shm import SharedMemorySource
 
 __all__ = ["SCS_GAMES", "SCS_NAME", "SCS_REVISION", "SCSSharedMemorySource", "decode_scs", "encode_scs_page"]
 

@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from .base import Source
-from .sample import TelemetryError, TelemetrySample
+from p3dof.telemetry.base import Source
+from p3dof.telemetry.sample import TelemetryError, TelemetrySample
 
 __all__ = ["SharedMemorySource", "mapping_file", "shm_settings"]
 
@@ -43,7 +43,7 @@ def shm_settings(url: str, allowed: tuple[str, ...] = ()) -> dict[str, str]:
     Raises:
         InvalidInputError: An unknown setting.
     """
-    from ..exceptions import InvalidInputError
+    from p3dof.exceptions import InvalidInputError
 
     q = parse_qs(urlparse(url).query, keep_blank_values=True)
     unknown = set(q) - {"dir", *allowed}

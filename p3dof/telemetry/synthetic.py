@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .replay import SAMPLE_PATH, write_recording
-from .sample import GameState, TelemetrySample
+from p3dof.telemetry.replay import SAMPLE_PATH, write_recording
+from p3dof.telemetry.sample import GameState, TelemetrySample
 
 # (time [s], target speed [m/s], curvature [1/m]) knots of the lap
 _KNOTS = [

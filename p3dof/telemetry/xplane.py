@@ -59,9 +59,9 @@ import struct
 import time
 from dataclasses import replace
 
-from .base import UdpListener, log
-from .flight import FlightKinematics, wrap_pi
-from .sample import G, GameState, TelemetryError, TelemetrySample, require_finite
+from p3dof.telemetry.base import UdpListener, log
+from p3dof.telemetry.flight import FlightKinematics, wrap_pi
+from p3dof.telemetry.sample import G, GameState, TelemetryError, TelemetrySample, require_finite
 
 __all__ = [
     "RATES_XP11",

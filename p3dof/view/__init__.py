@@ -1,6 +1,6 @@
 """The live view: a web dashboard (3-D rig, plots, status, controls) beside a running pipeline.
 
-* :mod:`p3dof.controls` — pause, park, e-stop, live gains (what the buttons and sliders change; the
+* :mod:`p3dof.runtime.controls` — pause, park, e-stop, live gains (what the buttons and sliders change; the
   pipeline reads them, so they live below it);
 * :mod:`p3dof.view.hub` — the bridge between the control loop and the web server (a bounded queue of
   tick rows, read by the server at its own rate);
@@ -11,6 +11,6 @@
   ``notebooks/rig_explorer.ipynb``: its logic, and the ipywidgets that show it (``docs/notebooks.md``).
 """
 
-from ..controls import GAIN_RANGES, Controls, Gains
+from p3dof.runtime.controls import GAIN_RANGES, Controls, Gains
 
 __all__ = ["GAIN_RANGES", "Controls", "Gains"]

@@ -7,7 +7,7 @@ Jupyter, so it is tested on its own:
   yaw, and per leg whether it reaches and why not (the rod cannot span the distance to C_n, or the
   crank would pass the motor limit, with the angle it would need);
 * :func:`workspace_summary` / :class:`WorkspacePanel` — the pure-axis ranges
-  (:func:`p3dof.workspace.extents`), the edge of the reachable roll/pitch region at a few heaves and
+  (:func:`p3dof.model.workspace.extents`), the edge of the reachable roll/pitch region at a few heaves and
   the heave range under pure roll and pitch, all in one vectorised search over the closed form; the
   panel draws one rig against another (the paper's Table I) and marks the current pose;
 * :func:`viewer_html` — meshcat's own viewer (``main.min.js`` from the installed ``meshcat``
@@ -17,7 +17,7 @@ Jupyter, so it is tested on its own:
   once per animation frame and applies when its ``data-seq`` changes — so a slider moves the rig
   without reloading the viewer (and its camera);
 * :func:`run_motion` / :func:`motion_figure` — a recording through the whole pipeline offline with
-  a profile and a master gain, and the perception score (:func:`p3dof.perception.assess_report`).
+  a profile and a master gain, and the perception score (:func:`p3dof.cueing.perception.assess_report`).
 
 meshcat's own Jupyter cell (``Visualizer.jupyter_cell``) is an iframe on its ZMQ/tornado server
 (``meshcat/servers/zmqserver.py`` serves ``viewer/dist`` under ``/static/``), which needs that
@@ -39,11 +39,11 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import InvalidInputError, P3dofError, UnreachableError
-from ..geometry import TABLE_I, PlatformGeometry
-from ..kinematics import LIMIT_TOLERANCE, Platform
-from ..values import IKSolution, Pose, Target
-from ..workspace import Extents, extents, ray_edge
+from p3dof.exceptions import InvalidInputError, P3dofError, UnreachableError
+from p3dof.model.geometry import TABLE_I, PlatformGeometry
+from p3dof.model.kinematics import LIMIT_TOLERANCE, Platform
+from p3dof.model.values import IKSolution, Pose, Target
+from p3dof.model.workspace import Extents, extents, ray_edge
 
 __all__ = [
     "LegState",
@@ -241,11 +241,11 @@ def workspace_summary(
 ) -> WorkspaceSummary:
     """The workspace panel's figures for one rig, in one vectorised search.
 
-    The same edges as :func:`p3dof.workspace.tilt_boundary` (``rays`` directions per heave, up to
-    60 deg) and :func:`p3dof.workspace.heave_range_vs_tilt` (``tilts`` pure roll and pitch angles
-    within ±25 deg, heave up to ±0.5 m), but every ray in one :func:`p3dof.workspace.ray_edge` call,
+    The same edges as :func:`p3dof.model.workspace.tilt_boundary` (``rays`` directions per heave, up to
+    60 deg) and :func:`p3dof.model.workspace.heave_range_vs_tilt` (``tilts`` pure roll and pitch angles
+    within ±25 deg, heave up to ±0.5 m), but every ray in one :func:`p3dof.model.workspace.ray_edge` call,
     each direction scaled so all share one length, resolved to ``2**-iterations`` of it (1e-7 rad,
-    0.06 µm: far below a pixel) instead of 2**-40; plus :func:`p3dof.workspace.extents`.
+    0.06 µm: far below a pixel) instead of 2**-40; plus :func:`p3dof.model.workspace.extents`.
     """
     t0 = time.perf_counter()
     ext = extents(platform)
@@ -471,7 +471,7 @@ window.requestAnimationFrame(poll);
 
 
 def _meshcat_js() -> str:
-    from .server import _meshcat_js as path
+    from p3dof.view.server import _meshcat_js as path
 
     p = path()
     try:
@@ -529,8 +529,8 @@ class MotionResult:
 
     Attributes:
         source: The recording's URL; profile: the profile's name; gain: the master gain.
-        report: The :class:`~p3dof.pipeline.RunReport`.
-        quality: The :class:`~p3dof.perception.CueingQuality` (its ``score`` is the perception score).
+        report: The :class:`~p3dof.runtime.pipeline.RunReport`.
+        quality: The :class:`~p3dof.cueing.perception.CueingQuality` (its ``score`` is the perception score).
         geometry: The rig.
         seconds: Wall time of the run and the assessment [s].
     """
@@ -562,7 +562,7 @@ _RECORDINGS: dict[str, list[Any]] = {}
 
 
 def _samples(url: str) -> list[Any]:
-    from ..telemetry import ReplaySource
+    from p3dof.telemetry import ReplaySource
 
     if url not in _RECORDINGS:
         _RECORDINGS.clear()  # one recording kept: a long one is large
@@ -583,7 +583,7 @@ def run_motion(
         source: ``"sample"`` (the bundled session), ``file://PATH`` or a path to a recording.
         profile: ``None``/``"default"`` (the bundled classical profile), ``"mpc"``, or a TOML file.
         gain: The master gain (the live view's ``master``: every channel of the cue) in
-            :data:`p3dof.controls.GAIN_RANGES`.
+            :data:`p3dof.runtime.controls.GAIN_RANGES`.
         geometry: The rig (default Table I); its motor limit is the command limit.
         duration: Session time to run [s] (default the whole recording).
 
@@ -591,12 +591,12 @@ def run_motion(
         InvalidInputError: A gain or duration out of range, an unreadable profile.
         TelemetryError: A missing or unreadable recording.
     """
-    from ..controls import GAIN_RANGES
-    from ..cueing import load_profile
-    from ..limits import MotorLimits
-    from ..perception import assess_report
-    from ..pipeline import Pipeline
-    from ..telemetry import ReplaySource
+    from p3dof.cueing.perception import assess_report
+    from p3dof.cueing.washout import load_profile
+    from p3dof.model.limits import MotorLimits
+    from p3dof.runtime.controls import GAIN_RANGES
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.telemetry import ReplaySource
 
     lo, hi = GAIN_RANGES["master"]
     if not (isinstance(gain, (int, float)) and math.isfinite(gain) and lo <= gain <= hi):

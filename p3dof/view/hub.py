@@ -17,7 +17,7 @@ __all__ = ["ViewHub"]
 
 
 class ViewHub:
-    """Observer of a :class:`p3dof.pipeline.Pipeline` for the web view.
+    """Observer of a :class:`p3dof.runtime.pipeline.Pipeline` for the web view.
 
     Args:
         maxlen: Rows kept until the server takes them (2 s at 1 kHz by default).

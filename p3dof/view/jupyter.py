@@ -21,11 +21,11 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import GeometryError, InvalidInputError, P3dofError
-from ..geometry import TABLE_I, PlatformGeometry
-from ..kinematics import Platform
-from ..values import IKSolution, Target
-from .explorer import (
+from p3dof.exceptions import GeometryError, InvalidInputError, P3dofError
+from p3dof.model.geometry import TABLE_I, PlatformGeometry
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import IKSolution, Target
+from p3dof.view.explorer import (
     MotionResult,
     WorkspacePanel,
     WorkspaceSummary,
@@ -37,7 +37,7 @@ from .explorer import (
     viewer_html,
     workspace_summary,
 )
-from .scene3d import RigScene
+from p3dof.view.scene3d import RigScene
 
 __all__ = ["GEOMETRY_SLIDERS", "POSE_SLIDERS", "MotionExplorer", "RigExplorer"]
 
@@ -211,7 +211,7 @@ class RigExplorer:
 
     # ------------------------------------------------------------------------------ update
     def _channel_html(self, message: dict[str, Any], suffix: str) -> str:
-        from .explorer import channel_html
+        from p3dof.view.explorer import channel_html
 
         return channel_html(self.channel_id + suffix, message)
 
@@ -278,11 +278,11 @@ class RigExplorer:
 
     # ---------------------------------------------------------------------------- save
     def save(self, path: str | Path | None = None, name: str = "rig explorer") -> Path | None:
-        """Write the geometry as a rig file (the commented template, :func:`p3dof.design.rig_text`)
+        """Write the geometry as a rig file (the commented template, :func:`p3dof.sizing.design.rig_text`)
         to ``path`` (default the file box) and check it loads; the outcome is said under the button.
         Returns the path, or None if it could not be written."""
-        from ..design import rig_text
-        from ..rig import Rig, RigError
+        from p3dof.model.rig import Rig, RigError
+        from p3dof.sizing.design import rig_text
 
         p = Path(path if path is not None else self.save_path.value).expanduser()
         try:
@@ -337,7 +337,7 @@ class MotionExplorer:
         duration: float = 0.0,
         run: bool = True,
     ) -> None:
-        from ..controls import GAIN_RANGES
+        from p3dof.runtime.controls import GAIN_RANGES
 
         W = _widgets()
         self.rig = rig

@@ -20,12 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import InvalidInputError
-from ..kinematics import Platform
-from ..limits import MotorLimits
-from ..values import Target
-from .hub import ViewHub
-from .scene3d import RigScene
+from p3dof.exceptions import InvalidInputError
+from p3dof.model.kinematics import Platform
+from p3dof.model.limits import MotorLimits
+from p3dof.model.values import Target
+from p3dof.view.hub import ViewHub
+from p3dof.view.scene3d import RigScene
 
 __all__ = [
     "CUE_COLUMNS",
@@ -85,7 +85,7 @@ def write_run_record(out: str | Path, report: Any, rig: Any, platform: Platform,
         (out / "run.json").write_text(json.dumps(record, indent=2) + "\n")
         files.append(out / "run.json")
         if getattr(rig, "path", None) is not None and Path(rig.path).is_file():
-            from ..files import read_text_capped
+            from p3dof.files import read_text_capped
 
             (out / "rig.toml").write_text(read_text_capped(rig.path))
             files.append(out / "rig.toml")
@@ -102,8 +102,8 @@ def read_run_json(directory: str | Path) -> dict[str, Any] | None:
     p = p / "run.json" if p.is_dir() else p.parent / "run.json"
     if not p.is_file():
         return None
-    from ..files import read_text_capped
-    from ..values import as_finite_number
+    from p3dof.files import read_text_capped
+    from p3dof.model.values import as_finite_number
 
     try:
         d = json.loads(read_text_capped(p))
@@ -151,13 +151,13 @@ def read_cue_csv(directory: str | Path, t: np.ndarray) -> np.ndarray | None:
 
 
 def read_motors_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a ``motors.csv`` (see :data:`p3dof.pipeline.MOTORS_COLUMNS`) as arrays.
+    """Columns of a ``motors.csv`` (see :data:`p3dof.runtime.pipeline.MOTORS_COLUMNS`) as arrays.
 
     Raises:
         InvalidInputError: Missing, unreadable, no header of that form, or no numeric rows.
     """
-    from ..files import require_regular_file
-    from ..pipeline import MOTORS_COLUMNS
+    from p3dof.files import require_regular_file
+    from p3dof.runtime.pipeline import MOTORS_COLUMNS
 
     p = Path(path)
     if p.is_dir():
@@ -234,8 +234,8 @@ class RunReplay:
         self.run_info = read_run_json(path)
         self.geometry = None
         if self.run_info is not None:
-            from ..exceptions import GeometryError
-            from ..geometry import PlatformGeometry
+            from p3dof.exceptions import GeometryError
+            from p3dof.model.geometry import PlatformGeometry
 
             g = self.run_info["geometry_m_rad"]
             try:
@@ -272,7 +272,7 @@ class RunReplay:
         self._seek_to: float | None = None
 
     def rows(self) -> list[tuple[float, ...]]:
-        """The recording as observer rows (:data:`p3dof.pipeline.ROW_FIELDS`)."""
+        """The recording as observer rows (:data:`p3dof.runtime.pipeline.ROW_FIELDS`)."""
         c = self.cols
         nan = math.nan
         cue = self.cue
@@ -304,7 +304,7 @@ class RunReplay:
         Raises:
             InvalidInputError: A value of the wrong type or out of range.
         """
-        from ..values import as_finite_number
+        from p3dof.model.values import as_finite_number
 
         with self._lock:
             if play is not None:
@@ -418,7 +418,7 @@ def write_replay_html(
     import umsgpack
     from scipy.spatial.transform import Rotation
 
-    from .server import _meshcat_js
+    from p3dof.view.server import _meshcat_js
 
     t = np.asarray(t, float)
     actual = np.asarray(actual, float)
@@ -461,7 +461,7 @@ def write_replay_html(
     duration = float(t[-1] - t[0])
     import json
 
-    from .server import _static_dir
+    from p3dof.view.server import _static_dir
 
     vendor = _static_dir() / "vendor"
     deg = 180.0 / math.pi

@@ -1,7 +1,7 @@
 """The rig in meshcat: its URDF's visual geometry, posed by Pinocchio from the motor angles.
 
 :class:`RigScene` reads the ``<visual>`` elements of the rig's URDF (boxes, cylinders, spheres, and
-the generated parts' STL meshes, see :func:`p3dof.description.generate_urdf`)
+the generated parts' STL meshes, see :func:`p3dof.model.description.generate_urdf`)
 into a Pinocchio ``GeometryModel``. For given motor angles it closes the loops with the paper's
 forward kinematics (knee angles and plate pose, parasitic x/y/yaw included), builds the joint
 vector and lets Pinocchio place every visual (``updateGeometryPlacements``). The plate's visuals
@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from ..engines.base import joint_configuration
-from ..engines.pinocchio import PinocchioModel
-from ..exceptions import P3dofError
-from ..kinematics import Platform
-from ..values import FKSolution, Pose, Target
+from p3dof.engines.base import joint_configuration
+from p3dof.engines.pinocchio import PinocchioModel
+from p3dof.exceptions import P3dofError
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import FKSolution, Pose, Target
 
 __all__ = ["RigScene"]
 
@@ -49,7 +49,7 @@ class RigScene:
         self.platform = platform or Platform()
         g = self.platform.geometry
         self.pm = PinocchioModel.from_geometry(g) if urdf_text is None else PinocchioModel(urdf_text, g)
-        from ..description import MESH_DIR
+        from p3dof.model.description import MESH_DIR
 
         # mesh visuals (the generated parts) are named relative to the URDF's folder: the package data
         self.gm = pin.buildGeomFromUrdfString(
@@ -79,7 +79,7 @@ class RigScene:
         shape = obj.geometry
         kind = type(shape).__name__
         if str(obj.meshPath).lower().endswith(".stl"):  # a generated part (meshes/*.stl), scaled to metres
-            from ..description import read_stl
+            from p3dof.model.description import read_stl
 
             v, f = read_stl(obj.meshPath, 1.0)
             return mg.TriangularMeshGeometry(v * np.asarray(obj.meshScale, float), f), False

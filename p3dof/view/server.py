@@ -54,11 +54,11 @@ from typing import Any
 
 import numpy as np
 
-from ..controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
-from ..exceptions import InvalidInputError, P3dofError
-from ..pipeline import ROW_FIELDS
-from ..values import Target
-from .hub import ViewHub
+from p3dof.exceptions import InvalidInputError, P3dofError
+from p3dof.model.values import Target
+from p3dof.runtime.controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
+from p3dof.runtime.pipeline import ROW_FIELDS
+from p3dof.view.hub import ViewHub
 
 log = logging.getLogger("p3dof.view")
 
@@ -177,7 +177,7 @@ class ViewServer:
 
     Args:
         hub: The pipeline's :class:`~p3dof.view.hub.ViewHub` observer.
-        controls: The pipeline's :class:`~p3dof.controls.Controls`.
+        controls: The pipeline's :class:`~p3dof.runtime.controls.Controls`.
         address: Where to listen.
         token: Required token; default: generated when ``address`` is not loopback, none otherwise.
         allowed_hosts: Further names the page may be reached under (the ``Host`` check; e.g. the
@@ -205,9 +205,9 @@ class ViewServer:
         info: dict[str, Any] | None = None,
         fps: float = 30.0,
     ) -> None:
-        from ..kinematics import Platform
-        from ..workspace import WorkspaceLimiter
-        from .scene3d import RigScene
+        from p3dof.model.kinematics import Platform
+        from p3dof.model.workspace import WorkspaceLimiter
+        from p3dof.view.scene3d import RigScene
 
         self.hub = hub
         self.controls = controls
@@ -638,7 +638,7 @@ class ViewServer:
 
     def save_profile(self) -> Path:
         """Write the run's cueing profile with the live gains folded in (comments kept)."""
-        from ..cueing import save_profile
+        from p3dof.cueing.washout import save_profile
 
         pipe = self.hub.pipeline
         if pipe is None or getattr(pipe, "profile", None) is None:

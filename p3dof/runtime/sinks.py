@@ -1,0 +1,152 @@
+"""Where motor commands go: the :class:`Sink` interface and its registry.
+
+A sink is opened with the run's :class:`~p3dof.model.limits.MotorLimits` (so a hardware sink applies the
+same limits as the pipeline in its own, independent safety layer), receives one command per control
+tick and returns the actual motor angles if it knows them.
+
+========================  ==========================================================
+``simulated``             the stepper model (:mod:`p3dof.runtime.motor`) standing in for the rig
+``csv``                   commands written to a CSV file
+``device``                a p3dof motor controller over serial (:class:`p3dof.driver.DeviceSink`)
+========================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import abc
+import csv
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from p3dof.model.limits import MotorLimits
+from p3dof.registry import Registry
+from p3dof.runtime.motor import StepperBank, StepperSettings
+
+__all__ = ["SINKS", "CsvSink", "SimulatedMotors", "Sink", "create_sink"]
+
+
+class Sink(abc.ABC):
+    """Base of every sink. ``write`` returns the actual angles [rad] if the sink knows them."""
+
+    name = "sink"
+
+    def __init__(self) -> None:
+        self.limits: MotorLimits | None = None
+        self.estopped = False
+
+    def open(self, limits: MotorLimits) -> None:
+        """Start; ``limits`` are the run's motor limits (kept in ``self.limits``)."""
+        self.limits = limits
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Stop (a hardware sink parks first)."""
+
+    @abc.abstractmethod
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
+        """Send the command for session time ``t`` [s] (``dt`` [s] since the previous one)."""
+
+    def stats(self) -> dict[str, Any]:
+        """Counters for the run summary (empty by default)."""
+        return {}
+
+    def estop(self) -> None:
+        """E-stop pressed: stop at once. May be called from another thread than :meth:`write`: a
+        sink ignores (does not send) what :meth:`write` gets from then on, until :meth:`reset_estop`
+        (a write racing the press is not an error). Subclasses stop their hardware and call this."""
+        self.estopped = True
+
+    def reset_estop(self) -> None:
+        """E-stop cleared: accept commands again."""
+        self.estopped = False
+
+
+class SimulatedMotors(Sink):
+    """The stepper model (:mod:`p3dof.runtime.motor`) standing in for the hardware."""
+
+    name = "simulated"
+
+    def __init__(self, settings: StepperSettings | None = None) -> None:
+        super().__init__()
+        self.settings = settings or StepperSettings()
+        self.bank = StepperBank(self.settings)
+
+    @classmethod
+    def for_rig(cls, rig: Any) -> SimulatedMotors:
+        """The model of a rig read from a file: its slowest motor's speed and acceleration, its
+        steps and gear. The built-in rig (no file) keeps the paper-like model, slower than the
+        command limits (the paper's steppers could not follow fast motion)."""
+        if rig.path is None:
+            return cls()
+        m = rig.actuators[0]
+        return cls(
+            StepperSettings(
+                m.full_steps_per_rev,
+                m.microsteps,
+                min(a.max_speed for a in rig.actuators.motors),
+                min(a.max_accel for a in rig.actuators.motors),
+                m.gear_ratio,
+            )
+        )
+
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray:
+        if self.estopped:
+            return self.bank.angles  # held
+        return self.bank.update(commanded, dt)
+
+    def estop(self) -> None:
+        """The model stops dead (as a driver cutting the motors would)."""
+        super().estop()
+        self.bank.velocity = np.zeros_like(self.bank.velocity)
+
+
+class CsvSink(Sink):
+    """Writes ``t_s, motor1_rad, motor2_rad, motor3_rad`` rows to a file (full float64 precision)."""
+
+    name = "csv"
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__()
+        self.path = Path(path)
+        self._f: IO[str] | None = None
+        self._w: Any = None
+
+    def open(self, limits: MotorLimits) -> None:
+        super().open(limits)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "w", newline="")  # noqa: SIM115 - closed in close()
+        self._w = csv.writer(self._f)
+        self._w.writerow(["t_s", "motor1_rad", "motor2_rad", "motor3_rad"])
+
+    def close(self) -> None:
+        if self._f:
+            self._f.close()
+            self._f = None
+
+    def write(self, t: float, commanded: np.ndarray, dt: float) -> None:
+        self._w.writerow([repr(float(t)), *(repr(float(x)) for x in commanded)])
+        return None
+
+
+SINKS: Registry[type[Sink]] = Registry("sink")
+SINKS.add("simulated", "p3dof.runtime.sinks:SimulatedMotors", help="stepper model (no hardware)")
+SINKS.add("csv", "p3dof.runtime.sinks:CsvSink", help="commands to a CSV file")
+SINKS.add("device", "p3dof.driver.device:DeviceSink", ("serial",), "p3dof controller over serial/pyserial URL")
+SINKS.add(
+    "serial-string",
+    "p3dof.controllers.strings:SerialStringSink",
+    ("serial",),
+    "serial-string:///dev/ttyUSB0?format=<A{m1:0-1023}>...: FlyPT/SimTools-style strings over serial",
+)
+SINKS.add("smc3", "p3dof.controllers.smc3:Smc3Sink", ("serial",), "smc3://PORT: SMC3 boards ([A..][B..][C..] frames)")
+SINKS.add(
+    "udp-string",
+    "p3dof.controllers.strings:UdpStringSink",
+    help="udp-string://HOST:PORT?format=...: FlyPT/SimTools-style strings over UDP",
+)
+
+
+def create_sink(name: str, *args: Any, **kwargs: Any) -> Sink:
+    """Instantiate a sink by registry name (``SINKS.available()`` lists them)."""
+    return SINKS.get(name)(*args, **kwargs)

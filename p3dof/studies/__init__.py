@@ -1,0 +1,1 @@
+"""Studies over many runs: the benchmark report and cueing tuning."""
