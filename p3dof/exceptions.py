@@ -93,13 +93,16 @@ class InvalidInputError(P3dofError, ValueError):
     """An input is malformed (non-finite, wrong shape, out of its domain).
 
     Attributes:
-        field: Name of the offending input field.
+        field: Name of the offending input field (the Python parameter's name: the command line
+            shows it as the flag that set it).
         value: The offending value.
+        reason: What is wrong with it.
     """
 
     def __init__(self, field: str, value: object, reason: str = "must be finite") -> None:
         self.field = field
         self.value = value
+        self.reason = reason
         super().__init__(f"{field}: {reason}" if value is None else f"{field}={value!r}: {reason}")
 
 

@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 LAYERS: dict[str, int] = {
     # lower number = lower layer: a module may import from its own folder and from lower layers only
+    # (two folders on one layer do not import each other)
     "p3dof": 0,  # the modules directly in p3dof/: exceptions, registry, files, outputs, parallel, signals
     "model": 1,
     "telemetry": 1,
@@ -155,7 +156,8 @@ def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 
 
 def upward(edges: dict[str, set[str]]) -> list[str]:
-    """Imports that run up the layers (or into a folder that has no layer)."""
+    """Imports that run up the layers, sideways into another folder of the same layer, or into a
+    folder that has no layer."""
     bad = []
     for mod, targets in sorted(edges.items()):
         own = folder_of(mod)
@@ -165,7 +167,7 @@ def upward(edges: dict[str, set[str]]) -> list[str]:
             other = folder_of(t)
             if own not in LAYERS:
                 bad.append(f"{mod}: its folder {own!r} has no layer in LAYERS")
-            elif other is not None and other != own and (other not in LAYERS or LAYERS[other] > LAYERS[own]):
+            elif other is not None and other != own and (other not in LAYERS or LAYERS[other] >= LAYERS[own]):
                 bad.append(f"{mod} ({own}, layer {LAYERS[own]}) imports {t} ({other}, layer {LAYERS.get(other)})")
     return bad
 

@@ -33,7 +33,7 @@ from p3dof.cli._common import (
     say,
 )
 from p3dof.cli.runtime import NoUsableSamplesError
-from p3dof.exceptions import DeviceError, OutputError, P3dofError, TelemetryError, UnreachableError
+from p3dof.exceptions import DeviceError, InvalidInputError, OutputError, P3dofError, TelemetryError, UnreachableError
 
 __all__ = ["build_parser", "main"]
 
@@ -87,6 +87,18 @@ def _signals_like_ctrl_c() -> None:
                 signal.signal(getattr(signal, name), handler)
 
 
+def _as_flag(e: Exception, argv: list[str] | None) -> str:
+    """A library error names the value it refuses by its parameter (``workers``); when the user set
+    that value with a flag on this command line (``--workers``), say the flag."""
+    if not isinstance(e, InvalidInputError):
+        return str(e)
+    flag = "--" + e.field.replace("_", "-")
+    words = sys.argv[1:] if argv is None else argv
+    if not any(w == flag or w.startswith(flag + "=") for w in words):
+        return str(e)
+    return f"{flag} {e.value}: {e.reason}" if e.value is not None else f"{flag}: {e.reason}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -116,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_DEVICE
         return EXIT_IO if isinstance(e, OutputError) or e.reason in ("missing_file", "unreadable") else EXIT_ERROR
     except (P3dofError, ValueError) as e:
-        say(f"error: {e}")
+        say(f"error: {_as_flag(e, argv)}")
         return EXIT_ERROR
     except KeyboardInterrupt:
         say("interrupted")

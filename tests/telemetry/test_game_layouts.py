@@ -17,7 +17,6 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_games_controllers import _check_brake_then_turn, run_concurrently
 
 from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import GameState, TelemetrySample, open_source, validate
@@ -31,6 +30,7 @@ from p3dof.telemetry.fake import FakeUdpSender, _PCars2, _XPlane
 from p3dof.telemetry.fake_shm import FakeSharedMemoryGame
 from p3dof.telemetry.flight import FlightKinematics
 from p3dof.telemetry.sample import AxisSigns, G
+from tests.games import _check_brake_then_turn, run_concurrently
 
 
 def _free_udp_port():

@@ -16,7 +16,6 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_games_controllers import _free_udp_port, run_concurrently
 
 import p3dof
 from p3dof.runtime.pipeline import Pipeline
@@ -29,6 +28,7 @@ from p3dof.telemetry.f1 import WorldVectorKinematics
 from p3dof.telemetry.fake import FAKE_GAMES, FakeUdpSender
 from p3dof.telemetry.fake_gt7 import FakeGT7Console
 from p3dof.telemetry.fake_shm import SHM_GAMES, FakeSharedMemoryGame
+from tests.games import _free_udp_port, run_concurrently
 
 needs_crypto = pytest.mark.skipif(
     importlib.util.find_spec("Crypto") is None, reason="GT7 needs pycryptodome: pip install 'p3dof[gt7]'"

@@ -154,7 +154,7 @@ def test_shared_memory_sources_say_windows_only_without_dir(scheme):
 def test_braking_and_left_turn_through_each_shared_memory_fake(tmp_path):
     """The fakes write each game's layout into memory-mapped files at its rate while live runs read
     them (all four at once): braking lowers the nose, then a left turn lowers the right side."""
-    from test_games_controllers import _check_brake_then_turn, run_concurrently
+    from tests.games import _check_brake_then_turn, run_concurrently
 
     brake = [TelemetrySample(i * 0.01, (-7.0, 0, 0), speed=20.0) for i in range(200)]
     turn = [TelemetrySample(2.0 + i * 0.01, (0, 7.0, 0), speed=20.0) for i in range(300)]

@@ -85,7 +85,7 @@ class _Rec:
 
 
 def test_dashboard_loads_draws_and_updates(browser):
-    lv = _Live(duration=30.0)
+    lv = _Live(duration=300.0)  # ended by stop_run; long enough for a loaded machine
     try:
         browser.get(lv.url)
         assert _wait(lambda: browser.execute_script("return window.p3dofView.frames") > 20)
@@ -94,10 +94,11 @@ def test_dashboard_loads_draws_and_updates(browser):
         scene = browser.find_element("id", "scene")
         std, colours = _not_blank(scene.screenshot_as_png)
         assert std > 12 and colours > 40, (std, colours)  # a rendered rig, not an empty canvas
-        n1, t1 = browser.execute_script("const s = window.p3dofView; return [s.t.length, s.t[s.t.length - 1]]")
-        time.sleep(1.0)
-        n2, t2 = browser.execute_script("const s = window.p3dofView; return [s.t.length, s.t[s.t.length - 1]]")
-        assert t2 > t1 + 0.5 and n2 > n1  # the plots move with the session
+        last = "const s = window.p3dofView; return [s.t.length, s.t[s.t.length - 1]]"
+        n1, t1 = browser.execute_script(last)
+        # the plots move with the session (waited for: on a saturated machine a second of wall time
+        # can hold less than half a second of session)
+        assert _wait(lambda: (lambda n, t: t > t1 + 0.5 and n > n1)(*browser.execute_script(last)), timeout=20.0)
         assert browser.find_element("id", "mode").text == "driving"
         status = browser.find_element("id", "status").text
         assert "packets" in status and "tick latency" in status and "plate pose" in status
