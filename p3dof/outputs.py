@@ -30,15 +30,15 @@ def _probe(folder: Path, what: str) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise OutputError(f"cannot create {what} {folder}: {e.strerror or e}; choose another --out") from None
+        raise OutputError(f"cannot create {what} {folder}: {e.strerror or e}; choose another output folder") from None
     if not folder.is_dir():
-        raise OutputError(f"{what} {folder} exists and is not a folder; choose another --out")
+        raise OutputError(f"{what} {folder} exists and is not a folder; choose another output folder")
     try:
         fd, name = tempfile.mkstemp(prefix=".p3dof-write-test-", dir=folder)
         os.close(fd)
         os.unlink(name)
     except OSError as e:
-        raise OutputError(f"cannot write in {what} {folder}: {e.strerror or e}; choose another --out") from None
+        raise OutputError(f"cannot write in {what} {folder}: {e.strerror or e}; choose another output folder") from None
 
 
 def check_output_dir(path: str | Path) -> Path:

@@ -50,7 +50,7 @@ def validate_scheduler(address: str) -> str:
     import re
 
     if not re.fullmatch(r"(tcp|tls)://[A-Za-z0-9.\-_\[\]:]+:\d{1,5}", address or ""):
-        raise InvalidInputError("--scheduler", address, "must be tcp://HOST:PORT (a Dask distributed scheduler)")
+        raise InvalidInputError("scheduler", address, "must be tcp://HOST:PORT (a Dask distributed scheduler)")
     return address
 
 
@@ -73,7 +73,7 @@ def run_map(
     """
     n = len(items)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise InvalidInputError("--workers", workers, "must be a whole number >= 1")
+        raise InvalidInputError("workers", workers, "must be a whole number >= 1")
     say = progress or (lambda done, total: None)
     if scheduler is not None:
         return _dask_map(fn, items, validate_scheduler(scheduler), say)
@@ -108,7 +108,7 @@ def _dask_map(fn: Callable[[T], R], items: Sequence[T], address: str, say: Calla
         from distributed import Client
     except ImportError:
         raise ClusterError(
-            "--scheduler needs dask distributed: pip install 'p3dof[cluster]' (on this machine and the workers)"
+            "a Dask scheduler needs dask distributed: pip install 'p3dof[cluster]' (on this machine and the workers)"
         ) from None
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)  # type: ignore[no-untyped-call]

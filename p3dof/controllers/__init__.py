@@ -36,4 +36,4 @@ def create_pose_out(url: str, platform: Any = None, cor: Sequence[float] = (0.0,
         from p3dof.controllers.pose_out import PoseOut
 
         return PoseOut(url, platform)
-    raise InvalidInputError("--pose-out", url, "must be oxrmc://flypt, oxrmc://srs (?dir=DIR) or udp://HOST:PORT")
+    raise InvalidInputError("pose_out", url, "must be oxrmc://flypt, oxrmc://srs (?dir=DIR) or udp://HOST:PORT")

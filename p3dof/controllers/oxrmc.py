@@ -409,7 +409,7 @@ class MappingWriter:
         if directory is None:
             if sys.platform != "win32":
                 raise InvalidInputError(
-                    "--pose-out",
+                    "pose_out",
                     f"oxrmc://{tracker.name}",
                     "Windows named shared memory exists only on Windows (next to the headset); elsewhere add"
                     " ?dir=DIR for a file-backed mapping",
@@ -504,7 +504,7 @@ class MappingReader:
             raise InvalidInputError(
                 "vr-monitor",
                 str(path),
-                f"{e.strerror or e}; is `p3dof run --pose-out 'oxrmc://{tracker.name}?dir=...'` writing there?",
+                f"{e.strerror or e}; is a pose output to oxrmc://{tracker.name}?dir=... writing there?",
             ) from None
         try:
             size = os.fstat(self._file.fileno()).st_size
@@ -534,14 +534,14 @@ def parse_url(url: str) -> tuple[Tracker, str | None]:
     """
     u = urlparse(url)
     if u.scheme != "oxrmc" or u.netloc not in TRACKERS or u.path not in ("", "/"):
-        raise InvalidInputError("--pose-out", url, "must be oxrmc://flypt or oxrmc://srs (?dir=DIR off Windows)")
+        raise InvalidInputError("pose_out", url, "must be oxrmc://flypt or oxrmc://srs (?dir=DIR off Windows)")
     q = parse_qs(u.query, keep_blank_values=True)
     unknown = set(q) - {"dir"}
     if unknown:
-        raise InvalidInputError("--pose-out", url, f"unknown setting(s) {', '.join(sorted(unknown))}; known: ?dir=")
+        raise InvalidInputError("pose_out", url, f"unknown setting(s) {', '.join(sorted(unknown))}; known: ?dir=")
     directory = q["dir"][-1] if "dir" in q else None
     if directory is not None and not directory.strip():
-        raise InvalidInputError("--pose-out", url, "?dir= needs a folder")
+        raise InvalidInputError("pose_out", url, "?dir= needs a folder")
     return TRACKERS[u.netloc], directory
 
 

@@ -166,22 +166,22 @@ class PoseOut(PoseThread):
         super().__init__(platform)
         u = urlparse(url)
         if u.scheme != "udp":
-            raise InvalidInputError("--pose-out", url, "must be udp://HOST:PORT")
+            raise InvalidInputError("pose_out", url, "must be udp://HOST:PORT")
         try:
             self.host, self.port = host_port(u.netloc, 0)
         except ValueError as e:
-            raise InvalidInputError("--pose-out", url, str(e)) from None
+            raise InvalidInputError("pose_out", url, str(e)) from None
         if not self.host or not self.port:
-            raise InvalidInputError("--pose-out", url, "needs HOST:PORT, e.g. udp://127.0.0.1:4321")
+            raise InvalidInputError("pose_out", url, "needs HOST:PORT, e.g. udp://127.0.0.1:4321")
         fmt = parse_qs(u.query).get("format", ["binary"])[-1]
         if fmt not in ("binary", "json"):
-            raise InvalidInputError("--pose-out format", fmt, "binary or json")
+            raise InvalidInputError("pose_out", url, f"format={fmt!r}: must be binary or json")
         self.url = url
         self.json = fmt == "json"
         try:
             info = socket.getaddrinfo(self.host, self.port, type=socket.SOCK_DGRAM)[0]
         except (OSError, UnicodeError) as e:
-            raise InvalidInputError("--pose-out", url, f"cannot resolve {self.host}: {e}") from None
+            raise InvalidInputError("pose_out", url, f"cannot resolve {self.host}: {e}") from None
         self._sock = socket.socket(info[0], socket.SOCK_DGRAM)
         self._addr = info[4]
         self.start()

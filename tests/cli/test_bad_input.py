@@ -38,7 +38,7 @@ CASES = [
     ("demo --duration 1 --watchdog nan", USAGE, "--watchdog"),
     ("demo --duration 1 --watchdog -1", USAGE, "--watchdog"),
     ("demo --duration 1 --solver nope", ERROR, "available: closed-form"),
-    ("demo --duration 1 --out /etc/passwd", IO, "choose another --out"),
+    ("demo --duration 1 --out /etc/passwd", IO, "choose another output folder"),
     ("run --source file:///nonexistent/lap.csv.gz --duration 1", IO, "no such recording"),
     ("run --source udp://x --duration 1", ERROR, "available:"),
     ("run --source forza://:99999 --duration 1", ERROR, "not in 0..65535"),
