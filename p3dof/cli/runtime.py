@@ -915,11 +915,13 @@ def add_parsers(sub: Any) -> None:
     p = sub.add_parser(
         "assess",
         help="how good is the motion: a recording through the cueing and the motor model, with the "
-        "perceived-motion quality report (car vs seat) and perception.png",
+        "perceived-motion quality report (car vs seat) and perception.png (several recordings: one row each)",
     )
-    add_recording_arg(p)
+    from p3dof.cli.batch import add_recordings_arg, one_or_many
+
+    add_recordings_arg(p)  # one or more, --workers, --scheduler
     _add_run_args(p, with_source=False)
-    p.set_defaults(func=cmd_assess)
+    p.set_defaults(func=one_or_many(cmd_assess, "assess", _recording_url))
 
     p = sub.add_parser(
         "tune",

@@ -14,31 +14,6 @@ from p3dof.exceptions import InvalidInputError, OutputError
 __all__ = ["add_parsers", "cmd_design", "cmd_motors", "cmd_size"]
 
 
-def _motion(args: argparse.Namespace, url: str, profile: Any) -> Any:
-    """rig -> (t, crank angles, active) of the recording run on that rig's stepper model (the
-    motion the fix search re-runs for each candidate)."""
-    import numpy as np
-
-    from p3dof.model.kinematics import Platform
-    from p3dof.runtime.pipeline import Pipeline
-    from p3dof.runtime.sinks import SimulatedMotors
-    from p3dof.telemetry import open_source
-
-    def run(rig: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        pipe = Pipeline(
-            open_source(url),
-            SimulatedMotors.for_rig(rig),
-            profile=profile,
-            platform=Platform(rig.geometry),
-            limits=rig.limits,
-            park=rig.park,
-        )
-        rep = pipe.run_offline(duration=args.duration, progress=False)
-        return rep.t, rep.actual, rep.active
-
-    return run
-
-
 def cmd_size(args: argparse.Namespace) -> int:
     """A recording through the cueing, IK and motor model, then the dynamics: a verdict per motor,
     and (when it is not OK) the fix, re-run and verified: what to buy."""
@@ -49,7 +24,8 @@ def cmd_size(args: argparse.Namespace) -> int:
     from p3dof.outputs import check_output_dir, check_output_file
     from p3dof.runtime.pipeline import Pipeline
     from p3dof.runtime.sinks import SimulatedMotors
-    from p3dof.sizing.torque import assess_run, plot_torque, search_fix
+    from p3dof.sizing.torque import assess_run, plot_torque
+    from p3dof.studies.batch import find_fix, recording_motion
 
     out = check_output_dir(args.out) if args.out else None  # before minutes of work
     write_fix = None
@@ -78,18 +54,15 @@ def cmd_size(args: argparse.Namespace) -> int:
     rate_source = "--max-step-rate (the controller's)" if args.max_step_rate is not None else None
     tr = assess_run(rep, rig, args.payload_kg, args.com_height_m, args.max_step_rate, rate_source)
     if tr.verdict != "OK" and not args.no_fix_search and not rep.summary.interrupted:
-        fix = search_fix(
+        find_fix(
+            tr,
             rig,
-            _motion(args, url, profile),
+            recording_motion(url, profile, args.duration),
             args.payload_kg,
             args.com_height_m,
             args.max_step_rate,
             progress=None if args.json else say,
         )
-        tr.fix = fix
-        tr.fixes = [fix.text()] + [f for f in tr.fixes if "gearbox" not in f and not f.startswith("refused")]
-        if fix.refused:
-            tr.fixes.insert(1, "refused: " + "; ".join(fix.refused[:3]) + ("; ..." if len(fix.refused) > 3 else ""))
     files = []
     if write_fix is not None:
         if tr.fix is None or not tr.fix.verified:
@@ -346,17 +319,21 @@ def _add_payload_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: Any) -> None:
-    from p3dof.cli.runtime import add_recording_arg
+    from p3dof.cli.batch import add_recordings_arg, one_or_many
+    from p3dof.cli.runtime import _recording_url
 
     p = sub.add_parser(
         "size",
-        help="will the motors hold? torque demand of a recording's motion vs the motors' pull-out curve",
+        help="will the motors hold? torque demand of a recording's motion vs the motors' pull-out curve (several"
+        " recordings: one row each and the worst)",
     )
-    add_recording_arg(p)
+    add_recordings_arg(p)
     _add_payload_args(p)
     p.add_argument("--profile", metavar="FILE", help="cueing profile (default: the rig's, else bundled)")
     p.add_argument("--duration", type=positive, metavar="S", help="only the first S seconds")
-    p.add_argument("--out", metavar="DIR", help="write torque.png and size.json here")
+    p.add_argument(
+        "--out", metavar="DIR", help="write torque.png and size.json here (several recordings: size-batch.csv/.json)"
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument(
         "--max-step-rate",
@@ -371,7 +348,7 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--no-fix-search", action="store_true", help="skip re-running the motion for the fix")
     add_rig_arg(p)
-    p.set_defaults(func=cmd_size)
+    p.set_defaults(func=one_or_many(cmd_size, "size", _recording_url))
 
     p = sub.add_parser("motors", help="the motor library: datasheet motors, their sources and torque curves")
     p.add_argument("--json", action="store_true", help="print the library as JSON")
