@@ -450,7 +450,7 @@ class BatchResult:
         width = min(48, max([len("recording"), *(len(r["recording"]) for r in self.rows)]))
 
         def name(r: dict[str, Any]) -> str:
-            n = r["recording"]
+            n = str(r["recording"])
             return (n if len(n) <= width else "..." + n[-(width - 3) :]).ljust(width)
 
         out: list[str] = []
