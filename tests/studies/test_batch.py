@@ -67,7 +67,8 @@ def test_assess_batch_serial_workers_and_dask_agree(recordings, tmp_path, capsys
     rc, out, _ = _batch(capsys, ["assess", recordings[1], "--json"])
     alone = json.loads(out)
     assert rc == 0 and alone["perception"]["score"] == rows[1]["score"]
-    assert alone["telemetry"]["accepted"] == rows[1]["samples"] and alone["torque"]["verdict"] == rows[1]["torque_verdict"]
+    assert alone["telemetry"]["accepted"] == rows[1]["samples"]
+    assert alone["torque"]["verdict"] == rows[1]["torque_verdict"]
 
 
 def test_size_batch_on_workers_equals_serial_and_the_single_runs(recordings, tmp_path, capsys):
@@ -81,7 +82,8 @@ def test_size_batch_on_workers_equals_serial_and_the_single_runs(recordings, tmp
     assert procs == serial
     rows = serial["recordings"]
     w = min(rows, key=lambda r: r["margin"])
-    assert serial["summary"]["worst"]["recording"] == w["recording"] and sum(serial["summary"]["verdicts"].values()) == 3
+    assert serial["summary"]["worst"]["recording"] == w["recording"]
+    assert sum(serial["summary"]["verdicts"].values()) == 3
     rc, out, _ = _batch(capsys, ["size", recordings[2], "--no-fix-search", "--json"])
     alone = json.loads(out)
     assert rc == 0 and alone["verdict"] == rows[2]["verdict"]
