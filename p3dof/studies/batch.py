@@ -10,9 +10,9 @@ sample, too short) is a failed row with its error: it is counted, the batch goes
 :class:`BatchResult` holds the rows and the summary (totals, the worst recording), prints them as a
 table (:meth:`BatchResult.lines`) and writes them as CSV and JSON (:meth:`BatchResult.write`).
 
-When it pays (see ``docs/scaling.md``): one recording of a minute takes 1-3 s to assess on one core
-here, ``size`` with its fix search 2-5x that; a batch of an hour of recordings is minutes, and the
-start-up of worker processes (~1-2 s each) is paid back from a few recordings on.
+When it pays (see ``docs/scaling.md``): ``assess`` costs ~0.1 s of one core per second of
+recording here (an hour of recordings: ~6 min), ``size`` with its fix search ~9x that; the start-up
+of worker processes (~1-2 s each) is paid back from a few recordings on.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ __all__ = [
     "SIZE_COLUMNS",
     "BatchResult",
     "BatchSpec",
-    "NoUsableSampleError",
     "expand_recordings",
     "find_fix",
     "recording_motion",
@@ -87,8 +86,9 @@ the motor shaft [N m], speed [rpm] and microstep rate [1/s], the time any motor 
 and the fix found by re-running the motion (its one-line text; empty without a search)."""
 
 
-class NoUsableSampleError(P3dofError):
-    """A recording of the batch has no usable telemetry sample (every one rejected, or none)."""
+class _NoUsableSample(P3dofError):
+    """A recording of the batch has no usable telemetry sample (every one rejected, or none): its
+    row's error."""
 
 
 @dataclass(frozen=True)
@@ -197,7 +197,7 @@ def _open(url: str) -> Any:
         return open_source(url)
     except TelemetryError as e:
         if e.reason == "empty_recording":
-            raise NoUsableSampleError("no usable telemetry sample (it has no data rows)") from None
+            raise _NoUsableSample("no usable telemetry sample (it has no data rows)") from None
         raise
 
 
@@ -211,7 +211,7 @@ def _ran(rep: Any) -> None:
     if tel["accepted"] == 0:
         rej = ", ".join(f"{k} {v}" for k, v in sorted(tel["rejected"].items(), key=lambda kv: -kv[1]))
         why = f"{rej} rejected" if rej else "it has no data rows"
-        raise NoUsableSampleError(f"no usable telemetry sample ({why})")
+        raise _NoUsableSample(f"no usable telemetry sample ({why})")
 
 
 def _common(name: str, rep: Any) -> dict[str, Any]:

@@ -104,16 +104,20 @@ def test_a_bad_recording_is_a_counted_row(recordings, tmp_path, capsys):
     garbage.write_text("this is not a recording\n1,2,3\n")
     empty = tmp_path / "empty.csv"
     empty.write_text(_header() + "\n")
+    nan = tmp_path / "nan.csv"  # rows that parse, every sample rejected (non-finite)
+    nan.write_text(_header() + "\n" + "".join(f"{i * 0.01:g}" + ",nan" * 10 + ",0\n" for i in range(30)))
     missing = str(tmp_path / "missing.csv.gz")
-    argv = ["assess", recordings[0], str(garbage), str(empty), missing, "--workers", "2", "--out", str(tmp_path / "o")]
+    files = [recordings[0], str(garbage), str(empty), missing, str(nan)]
+    argv = ["assess", *files, "--workers", "2", "--out", str(tmp_path / "o")]
     rc, out, err = _batch(capsys, argv)
     assert rc == 0, err
-    assert "4 recordings: 1 ran" in out and "3 failed" in out and "FAILED" in out
-    assert "3 of 4 recordings could not be run" in err
+    assert "5 recordings: 1 ran" in out and "4 failed" in out and "FAILED" in out
+    assert "4 of 5 recordings could not be run" in err
     rows = _written(tmp_path / "o", "assess")["recordings"]
-    assert [r["status"] for r in rows] == ["ok", "failed", "failed", "failed"]
+    assert [r["status"] for r in rows] == ["ok", "failed", "failed", "failed", "failed"]
     assert "column" in rows[1]["error"] and "no usable telemetry sample" in rows[2]["error"]
     assert "no such recording" in rows[3]["error"] and rows[3]["score"] is None
+    assert rows[4]["error"] == "no usable telemetry sample (nonfinite 30 rejected)"
     # no recording of the batch can be run: exit 5, as for one recording without a usable sample
     rc, out, err = _batch(capsys, ["size", str(garbage), str(empty), "--workers", "1"])
     assert rc == NO_TELEMETRY and "none of the 2 recordings could be run" in err
