@@ -12,11 +12,12 @@ and formats the result; the domain logic lives in the library.
 from __future__ import annotations
 
 import argparse
+import io
 import os
 import signal
 import sys
 import threading
-from typing import NoReturn
+from typing import NoReturn, TextIO
 
 from p3dof import __version__
 from p3dof.cli import cadcmd, calibrate, guided, hardware, kinematics, rigcmd, runtime, sizing, tools, vr
@@ -87,6 +88,52 @@ def _signals_like_ctrl_c() -> None:
                 signal.signal(getattr(signal, name), handler)
 
 
+class _PipeSafe(io.TextIOBase):
+    """Standard output that a closed pipe does not stop (``p3dof … | head``): once the reader has
+    gone, the rest of the output is dropped and the command ends with its own exit status (a
+    ``size`` verdict, a limit violation), not with a write error."""
+
+    def __init__(self, stream: TextIO) -> None:
+        self.stream: TextIO | None = stream
+
+    def write(self, s: str) -> int:
+        if self.stream is not None:
+            try:
+                self.stream.write(s)
+            except BrokenPipeError:
+                self._gone()
+        return len(s)
+
+    def flush(self) -> None:
+        if self.stream is not None:
+            try:
+                self.stream.flush()
+            except BrokenPipeError:
+                self._gone()
+
+    def _gone(self) -> None:
+        # Python flushes sys.stdout at exit: point the descriptor at /dev/null so that flush is quiet
+        try:
+            fd = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(fd, self.stream.fileno() if self.stream is not None else 1)
+            os.close(fd)
+        except (OSError, ValueError):
+            pass
+        self.stream = None
+
+    def isatty(self) -> bool:
+        return self.stream is not None and self.stream.isatty()
+
+    def fileno(self) -> int:
+        if self.stream is None:
+            raise OSError("standard output is closed")
+        return self.stream.fileno()
+
+    @property
+    def encoding(self) -> str:  # type: ignore[override]
+        return getattr(self.stream, "encoding", None) or "utf-8"
+
+
 def _as_flag(e: Exception, argv: list[str] | None) -> str:
     """A library error names the value it refuses by its parameter (``workers``); when the user set
     that value with a flag on this command line (``--workers``), say the flag."""
@@ -111,6 +158,20 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "out_default", None) and not args.out:
         args.out = args.out_default
     _signals_like_ctrl_c()
+    stdout = sys.stdout
+    if stdout is not None and not isinstance(stdout, _PipeSafe):
+        sys.stdout = _PipeSafe(stdout)
+    try:
+        return _run(args, argv)
+    finally:
+        if isinstance(sys.stdout, _PipeSafe):
+            sys.stdout.flush()  # a reader gone by now is noticed here, not by Python's flush at exit
+            if sys.stdout.stream is not None:
+                sys.stdout = stdout
+
+
+def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
+    """The command, and what each error means for the exit status."""
     try:
         return int(args.func(args) or 0)
     except UnreachableError as e:

@@ -253,3 +253,17 @@ def test_tiny_and_exact_mm_values_in_a_rig_file(tmp_path):
     f.write_text(template().replace("heave_mm = 0.0", "heave_mm = 0.00001"))
     assert Rig.load(f).park.heave == 1e-8
     assert mm_to_m(281.33) == 0.28133 and mm_to_m(1e-5) == 1e-8 and mm_to_m(-0.5) == -0.0005
+
+
+@pytest.mark.parametrize(("cmd", "code"), [("workspace --json", 0), ("rig show", 0), ("ik --heave 500", UNREACHABLE)])
+def test_a_reader_that_leaves_early_is_not_an_error(cmd, code):
+    """``p3dof … | true``: the of the output is dropped, the command's own exit status
+    stands (not 74 "Broken pipe"), and nothing is said on stderr but the command's own verdict."""
+    p = subprocess.Popen(
+        [sys.executable, "-m", "p3dof", *cmd.split()], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.close()  # gone before the command writes a byte
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == code, err
+    assert "Broken pipe" not in err and "Traceback" not in err and "Exception ignored" not in err, err
