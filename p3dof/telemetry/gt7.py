@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import ipaddress
 import time
 from typing import Any
 from urllib.parse import parse_qs, urlparse
@@ -205,8 +206,15 @@ class GT7Source(UdpListener):
             listen = int(q["listen"][-1]) if "listen" in q else LISTEN_PORT
         except ValueError:
             raise InvalidInputError("source URL", url, "?listen= must be a port number") from None
-        if not 0 <= listen <= 65535:
-            raise InvalidInputError("source URL", url, f"?listen={listen} not in 0..65535")
+        if not 1 <= listen <= 65535:  # 0 would be a port the console is never told
+            raise InvalidInputError("source URL", url, f"?listen={listen} not in 1..65535")
+        if console and all(c.isdigit() or c == "." for c in console):
+            try:  # a dotted-number host must be an IPv4 address (999.1.1.1 is a typo, not a name)
+                ipaddress.IPv4Address(console)
+            except ValueError:
+                raise InvalidInputError("source URL", url, f"{console} is not an IPv4 address") from None
+        if cport == 0:
+            raise InvalidInputError("source URL", url, "the console's port must be in 1..65535")
         consoles = [(console, cport)] if console else None
         return cls(q["bind"][-1] if "bind" in q else "", listen, url, consoles)
 
