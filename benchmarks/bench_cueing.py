@@ -5,8 +5,7 @@ import time
 
 import numpy as np
 
-from p3dof.cueing.perception import assess_report
-from p3dof.cueing.washout import load_profile
+from p3dof.cueing import assess_report, load_profile
 from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import open_source
 
@@ -20,8 +19,8 @@ def main() -> None:
         q = assess_report(rep, pipe.platform)
         lat = f"tick p50 {rep.summary.latency_ms_p50:.3f} ms, p99 {rep.summary.latency_ms_p99:.3f} ms"
         line = f"{name:<10} score {q.score:+.3f}  {lat}  ({len(rep.t)} ticks in {wall:.1f} s)"
-        if hasattr(pipe.cueing, "timing"):
-            t = pipe.cueing.timing()
+        t = pipe.cueing.timing()  # the MPC's solves (nothing for the washout)
+        if t:
             share = t["solve_ms_p99"] / (1e3 / pipe.rate)
             line += (
                 f"\n{'':<10} MPC solve p50 {t['solve_ms_p50']:.2f} ms, p99 {t['solve_ms_p99']:.2f} ms "

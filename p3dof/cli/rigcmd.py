@@ -40,7 +40,7 @@ def cmd_rig_init(args: argparse.Namespace) -> int:
 def cueing_demand(rig: Rig, duration: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
     """Peak and 99th-percentile crank speed [rad/s] per motor that the rig's cueing asks for on the
     bundled session (closed-form IK of the soft-limited cue, no rate limit)."""
-    from p3dof.cueing.washout import MotionCueing, load_profile
+    from p3dof.cueing import MotionCueing, load_profile
     from p3dof.model.kinematics import Platform
     from p3dof.model.workspace import WorkspaceLimiter
     from p3dof.telemetry import open_source

@@ -128,7 +128,7 @@ def print_summary(s: RunSummary, title: str = "p3dof run summary", quality: Any 
 
 
 def _run_pipeline(args: argparse.Namespace, source_url: str, offline: bool, title: str | None = None) -> int:
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.outputs import CsvStream, check_output_dir
     from p3dof.runtime.pipeline import MOTORS_COLUMNS, Pipeline
     from p3dof.runtime.sinks import SimulatedMotors, Sink, create_sink
@@ -387,7 +387,7 @@ def _profile_target(args: argparse.Namespace, rig: Any, source_url: str) -> tupl
 def _auto_profiles(args: argparse.Namespace, rig: Any, source: Any) -> dict[str, Any] | None:
     """With ``--source auto``: the rig's per-game profiles, loaded now (a bad one fails before the
     run, not when its game is found); None for any other source. ``--profile`` wins over them."""
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.telemetry.auto import AutoSource
 
     if not isinstance(source, AutoSource):
@@ -463,7 +463,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     """Search the cueing profile for the best perceived-motion score on a recording."""
     from p3dof.cli._common import parallel_kwargs
-    from p3dof.cueing.washout import load_profile, save_profile
+    from p3dof.cueing import load_profile, save_profile
     from p3dof.studies.tuning import tune
 
     src = open_recording_source(args.recording)

@@ -43,7 +43,7 @@ def cmd_size(args: argparse.Namespace) -> int:
     """A recording through the cueing, IK and motor model, then the dynamics: a verdict per motor,
     and (when it is not OK) the fix, re-run and verified: what to buy."""
     from p3dof.cli.runtime import _recording_url, open_recording_source
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.model.kinematics import Platform
     from p3dof.model.rig import template
     from p3dof.outputs import check_output_dir, check_output_file

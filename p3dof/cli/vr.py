@@ -59,7 +59,7 @@ def cmd_vr_setup(args: argparse.Namespace) -> int:
     print(f"then: p3dof run --source URL --pose-out {where}; calibrate OXRMC with the rig at home, facing forward")
     if args.session:
         from p3dof.controllers.oxrmc import parasitic_motion
-        from p3dof.cueing.washout import load_profile
+        from p3dof.cueing import load_profile
         from p3dof.runtime.pipeline import Pipeline
         from p3dof.runtime.sinks import SimulatedMotors
         from p3dof.telemetry import open_source

@@ -1,8 +1,9 @@
 """Effects on top of the cueing: road texture and kerbs, engine vibration, gear-shift kicks, impacts.
 
-Each effect has an on/off switch and a gain in the profile's ``[effects]`` table (all off by
-default: the output is then exactly the cueing's). They add small heave / pitch offsets to the
-cueing target *before* the soft limit, so the workspace limit and the motor limits still hold.
+Each effect has an on/off switch and a gain in the profile's ``[effects]`` table
+(:class:`p3dof.cueing.profile.EffectsSettings`, its ranges :data:`p3dof.cueing.profile.EFFECT_RANGES`;
+all off by default: the output is then exactly the cueing's). They add small heave / pitch offsets to
+the cueing target *before* the soft limit, so the workspace limit and the motor limits still hold.
 Everything is band-limited to what the motors can render (``max_hz``, 15 Hz by default: above it a
 stepper seat only buzzes or aliases): a vibration whose frequency goes beyond it fades out instead,
 and the broadband ones (road texture, impacts) pass a 2nd-order Butterworth low-pass at ``max_hz``.
@@ -23,55 +24,12 @@ at racing revs its vibration is far above what a 100 Hz stepper seat can play.)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from p3dof.cueing.washout import TransferFunction
+from p3dof.cueing.filters import TransferFunction
+from p3dof.cueing.profile import EffectsSettings
 from p3dof.telemetry.sample import TelemetrySample
 
-__all__ = ["EFFECT_RANGES", "Effects", "EffectsSettings"]
-
-
-@dataclass
-class EffectsSettings:
-    max_hz: float = 15.0
-    road: bool = False
-    road_gain: float = 1.0
-    road_hp_hz: float = 3.0
-    kerb_hz: float = 10.0
-    kerb_mm: float = 1.0
-    engine: bool = False
-    engine_mm: float = 0.3
-    engine_order: float = 0.5
-    engine_max_rpm: float = 8000.0
-    shift: bool = False
-    shift_deg: float = 0.8
-    shift_s: float = 0.12
-    impacts: bool = False
-    impact_mm: float = 2.0
-    impact_mps3: float = 150.0
-    impact_decay_s: float = 0.08
-
-    @property
-    def any(self) -> bool:
-        return self.road or self.engine or self.shift or self.impacts
-
-
-EFFECT_RANGES = {
-    "max_hz": (0.5, 200.0),
-    "road_gain": (0.0, 20.0),
-    "road_hp_hz": (0.05, 50.0),
-    "kerb_hz": (0.5, 100.0),
-    "kerb_mm": (0.0, 10.0),
-    "engine_mm": (0.0, 5.0),
-    "engine_order": (0.01, 12.0),
-    "engine_max_rpm": (500.0, 30000.0),
-    "shift_deg": (0.0, 5.0),
-    "shift_s": (0.01, 1.0),
-    "impact_mm": (0.0, 20.0),
-    "impact_mps3": (1.0, 1e5),
-    "impact_decay_s": (0.005, 2.0),
-}
-"""Allowed value of each numeric ``[effects]`` key (units in the key names)."""
+__all__ = ["Effects"]
 
 
 class Effects:

@@ -29,49 +29,22 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from p3dof.cueing.washout import G, MotionCueing, Profile
+from p3dof.cueing.perception import OTOLITH
+from p3dof.cueing.profile import Profile
+from p3dof.cueing.washout import MotionCueing
 from p3dof.exceptions import InvalidInputError, P3dofError
-from p3dof.model.values import Target
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import STANDARD_GRAVITY, Target
 from p3dof.telemetry.sample import TelemetrySample
 
-__all__ = ["MpcCueing", "MpcSettings", "create_cueing"]
-
-
-@dataclass
-class MpcSettings:
-    horizon_steps: float = 12
-    step_s: float = 0.08
-    weight_force: float = 0.05
-    weight_rate: float = 50.0
-    weight_return: float = 10.0
-    weight_effort: float = 1.0
-    margin: float = 0.1
-    rate_limit_deg_s: float = 25.0
-    heave_accel_mps2: float = 1.0
-
-
-MPC_RANGES = {
-    "horizon_steps": (2.0, 100.0),
-    "step_s": (0.005, 0.5),
-    "weight_force": (0.0, 1e3),
-    "weight_rate": (0.0, 1e3),
-    "weight_return": (0.0, 1e3),
-    "weight_effort": (1e-6, 1e3),
-    "margin": (0.0, 0.9),
-    "rate_limit_deg_s": (0.1, 500.0),
-    "heave_accel_mps2": (0.01, 100.0),
-}
-"""Allowed value of each ``[mpc]`` key."""
+__all__ = ["MpcCueing"]
 
 
 def _otolith_ss() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from p3dof.cueing.perception import OTOLITH
-
     p = OTOLITH
     a2, a1 = p["tau_L"] * p["tau_S"], p["tau_L"] + p["tau_S"]
     A = np.array([[0.0, 1.0], [-1.0 / a2, -a1 / a2]])
@@ -134,7 +107,7 @@ class MpcCueing:
         dt: The control step the cueing is called with [s] (re-discretised if it changes).
     """
 
-    def __init__(self, profile: Profile, platform: Any, dt: float = 0.01) -> None:
+    def __init__(self, profile: Profile, platform: Platform, dt: float = 0.01) -> None:
         import osqp
         from scipy import sparse
 
@@ -153,7 +126,7 @@ class MpcCueing:
         def tilt(sign: float) -> _Channel:
             A = np.zeros((3, 3))
             A[1:, 1:] = Ao
-            A[1:, 0] = Bo * sign * G
+            A[1:, 0] = Bo * sign * STANDARD_GRAVITY
             B = np.zeros((3, 2))
             B[0, 0] = 1.0
             B[1:, 1] = -Bo
@@ -322,10 +295,3 @@ class MpcCueing:
             "solve_ms_p50": float(np.percentile(t, 50)),
             "solve_ms_p99": float(np.percentile(t, 99)),
         }
-
-
-def create_cueing(profile: Profile, platform: Any, dt: float) -> Any:
-    """The cueing the profile asks for: :class:`MotionCueing` or :class:`MpcCueing`."""
-    if profile.algorithm == "mpc":
-        return MpcCueing(profile, platform, dt)
-    return MotionCueing(profile)

@@ -35,12 +35,15 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from p3dof.cueing.washout import TransferFunction
+from p3dof.cueing.filters import TransferFunction
 from p3dof.exceptions import P3dofError
+from p3dof.model.kinematics import Platform
+from p3dof.model.values import STANDARD_GRAVITY
+from p3dof.model.workspace import extents
 from p3dof.signals import SMOOTH_S, smooth
 
 __all__ = [
@@ -50,6 +53,8 @@ __all__ = [
     "THRESHOLDS",
     "ChannelQuality",
     "CueingQuality",
+    "RunRecord",
+    "RunRecordSummary",
     "assess",
     "assess_report",
     "canal",
@@ -58,7 +63,6 @@ __all__ = [
     "plot_perception",
 ]
 
-G = 9.80665
 OTOLITH = {"K": 0.4, "tau_a": 13.2, "tau_L": 5.33, "tau_S": 0.66}
 """Otolith model parameters (Telban & Cardullo 2005) [-, s, s, s]."""
 SCC = {"tau_1": 5.9, "tau_2": 0.005, "tau_a": 80.0}
@@ -113,7 +117,7 @@ def car_signals(telemetry: np.ndarray) -> dict[str, np.ndarray]:
     return {
         "longitudinal": tel[:, 0],
         "lateral": tel[:, 1],
-        "vertical": tel[:, 2] + G,
+        "vertical": tel[:, 2] + STANDARD_GRAVITY,
         "roll_rate": tel[:, 3],
         "pitch_rate": tel[:, 4],
     }
@@ -129,7 +133,7 @@ def seat_signals(positions: np.ndarray, rotations: np.ndarray, dt: float) -> dic
     if n >= 3:
         acc[1:-1] = (p[2:] - 2 * p[1:-1] + p[:-2]) / dt**2
         acc[0], acc[-1] = acc[1], acc[-2]
-    f_world = acc + np.array([0.0, 0.0, G])
+    f_world = acc + np.array([0.0, 0.0, STANDARD_GRAVITY])
     f = np.einsum("nji,nj->ni", R, f_world)  # R^T f
     w = np.zeros((n, 3))
     if n >= 2:
@@ -266,12 +270,43 @@ def channel_quality(car: np.ndarray, seat: np.ndarray, threshold: float, dt: flo
     )
 
 
+class RunRecordSummary(Protocol):
+    """What :func:`assess_report` reads of a run's summary (:class:`~p3dof.runtime.pipeline.RunSummary`)."""
+
+    @property
+    def soft_limit_ticks(self) -> int: ...
+    @property
+    def beyond_edge_ticks(self) -> int: ...
+    @property
+    def ended_by(self) -> str: ...
+    @property
+    def estop_latched_at_s(self) -> float | None: ...
+
+
+class RunRecord(Protocol):
+    """What :func:`assess_report` reads of a run (:class:`~p3dof.runtime.pipeline.RunReport`, a layer
+    above: its arrays, one row per control tick, and its summary)."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+    @property
+    def telemetry(self) -> np.ndarray: ...
+    @property
+    def actual(self) -> np.ndarray: ...
+    @property
+    def target(self) -> np.ndarray: ...
+    @property
+    def active(self) -> np.ndarray: ...
+    @property
+    def summary(self) -> RunRecordSummary: ...
+
+
 def assess(
     t: np.ndarray,
     telemetry: np.ndarray,
     actual: np.ndarray,
     target: np.ndarray,
-    platform: Any,
+    platform: Platform,
     active: np.ndarray | None = None,
     soft_limit_ticks: int = 0,
     beyond_edge_ticks: int = 0,
@@ -283,8 +318,6 @@ def assess(
     in the car and on the seat). Ticks where telemetry did not drive the platform (``active``
     False) count in the filters' history but not in the figures.
     """
-    from p3dof.model.workspace import extents
-
     t = np.asarray(t, float)
     n = len(t)
     dt = float(np.median(np.diff(t))) if n > 1 else 0.01
@@ -342,7 +375,7 @@ def assess(
     return q
 
 
-def assess_report(report: Any, platform: Any) -> CueingQuality:
+def assess_report(report: RunRecord, platform: Platform) -> CueingQuality:
     """:func:`assess` of a :class:`~p3dof.runtime.pipeline.RunReport` (its arrays and soft-limit counters),
     over the driven span only: from the first to the last tick the telemetry drove the seat. A run
     that was cut (an e-stop latched at the end, a signal, the device lost; ``summary.cut_short``) is

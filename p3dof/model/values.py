@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 from p3dof.exceptions import InvalidInputError
 
 __all__ = [
+    "STANDARD_GRAVITY",
     "BatchIKSolution",
     "FKSolution",
     "IKSolution",
@@ -27,6 +28,11 @@ __all__ = [
     "finite_vector",
     "rotation_zyx",
 ]
+
+STANDARD_GRAVITY = 9.80665
+"""Standard acceleration of gravity g [m/s^2]: the conventional value adopted by the 3rd General
+Conference on Weights and Measures (CGPM, 1901; exact by definition). Telemetry in g, tilt
+coordination, the perception model's specific force and the sizing's payload weight all use it."""
 
 
 def mm_to_m(mm: float) -> float:

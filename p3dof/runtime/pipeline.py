@@ -24,8 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from p3dof.cueing.mpc import create_cueing
-from p3dof.cueing.washout import Profile, load_profile
+from p3dof.cueing import Profile, create_cueing, load_profile
 from p3dof.exceptions import DeviceLostError, InvalidInputError, P3dofError
 from p3dof.model.kinematics import Platform
 from p3dof.model.limits import MotorLimits
@@ -690,7 +689,7 @@ class Pipeline:
             active_samples=c["active_ticks"],
             telemetry=st.as_dict(),
             samples_rejected=st.rejected_total,
-            cueing=self.cueing.timing() if hasattr(self.cueing, "timing") else {},
+            cueing=self.cueing.timing(),
             soft_limit_ticks=c["soft_limited"],
             beyond_edge_ticks=c["beyond_edge"],
             limit_violations=c["limit_violations"],

@@ -31,7 +31,7 @@ _MAX_HOME_CONDITION = 1e4
 def rig_problems(rig: Rig) -> list[str]:
     """What is wrong with ``rig`` beyond its single values (empty when it is usable), one line each,
     naming the key."""
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.model.kinematics import Platform
     from p3dof.solving import load_solvers
 

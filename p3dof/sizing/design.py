@@ -32,6 +32,7 @@ import numpy as np
 from p3dof.exceptions import GeometryError, InvalidInputError
 from p3dof.model.geometry import PlatformGeometry
 from p3dof.model.kinematics import LIMIT_TOLERANCE, Platform, _wrap
+from p3dof.model.values import STANDARD_GRAVITY as GRAVITY
 
 __all__ = [
     "OBJECTIVES",
@@ -59,7 +60,6 @@ OBJECTIVES: dict[str, tuple[str, int]] = {
 }
 """The objectives :func:`sweep` computes: label and sense."""
 
-GRAVITY = 9.80665
 _KEYS = ("R", "r", "l1", "l2", "motor_limit")
 
 

@@ -50,6 +50,7 @@ from numpy.typing import ArrayLike
 
 from p3dof.exceptions import AssemblyError, InvalidInputError, UnreachableError
 from p3dof.model.geometry import TABLE_I, PlatformGeometry
+from p3dof.model.values import STANDARD_GRAVITY as GRAVITY
 from p3dof.signals import SMOOTH_S, smooth
 
 __all__ = ["DEFAULT_COM_HEIGHT_M", "DEFAULT_PAYLOAD_KG", "MotionState", "PlatformDynamics"]
@@ -58,8 +59,6 @@ DEFAULT_PAYLOAD_KG = 95.0
 """Seat and driver on the plate [kg] (15 kg seat + 80 kg driver, the URDF's default)."""
 DEFAULT_COM_HEIGHT_M = 0.30
 """Their centre of mass above the seat pan [m]."""
-
-GRAVITY = 9.80665
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from p3dof.cueing.washout import Profile
+from p3dof.cueing import Algorithm, Profile
 from p3dof.exceptions import InvalidInputError
 
 __all__ = ["ALGORITHMS", "MPC_PARAMETERS", "PARAMETERS", "TuneResult", "evaluate", "tune"]
@@ -192,7 +192,7 @@ def tune(
     if evaluations < 2:
         raise InvalidInputError("evaluations", evaluations, "must be at least 2")
     profile = copy.deepcopy(profile)
-    profile.algorithm = algorithm
+    profile.algorithm = Algorithm(algorithm)
     bounds = [(table[n][2], table[n][3]) for n in names]
     x0 = [float(getattr(getattr(profile, table[n][0]), table[n][1])) for n in names]
     u0 = np.array([_to_unit(n, x, lo, hi) for n, x, (lo, hi) in zip(names, x0, bounds)])

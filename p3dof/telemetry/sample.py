@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 from p3dof.exceptions import TelemetryError
+from p3dof.model.values import STANDARD_GRAVITY as G
 
 __all__ = [
     "CSV_COLUMNS",
@@ -23,9 +24,6 @@ __all__ = [
     "validate",
     "xleft_yup_zback_from_iso",
 ]
-
-G = 9.80665
-"""Standard gravity [m/s^2] (telemetry often comes in g)."""
 
 
 @dataclass(frozen=True)

@@ -591,8 +591,7 @@ def run_motion(
         InvalidInputError: A gain or duration out of range, an unreadable profile.
         TelemetryError: A missing or unreadable recording.
     """
-    from p3dof.cueing.perception import assess_report
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import assess_report, load_profile
     from p3dof.model.limits import MotorLimits
     from p3dof.runtime.controls import GAIN_RANGES
     from p3dof.runtime.pipeline import Pipeline

@@ -638,7 +638,7 @@ class ViewServer:
 
     def save_profile(self) -> Path:
         """Write the run's cueing profile with the live gains folded in (comments kept)."""
-        from p3dof.cueing.washout import save_profile
+        from p3dof.cueing import save_profile
 
         pipe = self.hub.pipeline
         if pipe is None or getattr(pipe, "profile", None) is None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import p3dof
-from p3dof.cueing.washout import MotionCueing, load_profile
+from p3dof.cueing import MotionCueing, load_profile
 from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import ReplaySource, TelemetrySample, forza, validate
 from p3dof.telemetry import assetto_corsa as ac

@@ -10,9 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import p3dof
-from p3dof.cueing.mpc import MpcCueing
-from p3dof.cueing.perception import assess
-from p3dof.cueing.washout import MotionCueing, load_profile
+from p3dof.cueing import MotionCueing, MpcCueing, assess, load_profile
 from p3dof.model.kinematics import Platform
 from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import ReplaySource, TelemetrySample, open_source

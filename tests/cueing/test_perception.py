@@ -20,9 +20,8 @@ from p3dof.cueing.perception import (
     otolith,
     seat_signals,
 )
+from p3dof.model.values import STANDARD_GRAVITY as G
 from p3dof.signals import smooth
-
-G = 9.80665
 
 
 def _gain_phase(model, w, dt=0.005, cycles=12):
@@ -161,7 +160,7 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
     assert text.startswith("# tuned by `p3dof tune sample --algorithm classical`") and "[tilt]" in text
     before, after = (float(x) for x in text.splitlines()[1].split("score ")[1].split(" (")[0].split(" -> "))
     assert after > before + 0.01, text.splitlines()[:3]
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
 
     load_profile(prof)
     run = subprocess.run(
@@ -187,7 +186,7 @@ def test_tune_improves_the_score_and_its_profile_loads_and_runs(tmp_path):
 def test_tune_the_mpc_weights(tmp_path):
     """``--algorithm mpc`` searches the [mpc] weights and bounds (log scale for the weights) from the
     bundled MPC profile; the result is an MPC profile that scores what the search said."""
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.model.rig import Rig
     from p3dof.studies.tuning import MPC_PARAMETERS, evaluate, tune
     from p3dof.telemetry.replay import SAMPLE_PATH, read_recording

@@ -8,7 +8,8 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 import p3dof
-from p3dof.cueing.washout import G, MotionCueing, TransferFunction, load_profile
+from p3dof.cueing import MotionCueing, TransferFunction, load_profile
+from p3dof.model.values import STANDARD_GRAVITY as G
 from p3dof.model.workspace import WorkspaceLimiter
 from p3dof.runtime.motor import StepperBank, StepperSettings
 from p3dof.telemetry import TelemetrySample

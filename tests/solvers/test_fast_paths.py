@@ -229,7 +229,7 @@ def test_unreachable_scheduler_is_one_clear_error(monkeypatch):
 
 def test_tune_on_workers_equals_the_serial_tune():
     """The initial simplex runs in two processes; the search takes the runs in the serial order."""
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.model.rig import Rig
     from p3dof.studies.tuning import tune
     from p3dof.telemetry.replay import SAMPLE_PATH, read_recording

@@ -457,7 +457,7 @@ def test_auto_names_the_game_in_the_live_view_and_moves_its_save_target(tmp_path
     src = _auto(tmp_path, ports)
     pipe = Pipeline(src, rate=100)
     server = ViewServer(ViewHub(), Controls(), parse_view_address("127.0.0.1:0"), info={"source": "auto"})
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
 
     _on_detect(
         src, pipe, {"forza": load_profile(rig.cueing_by_source["forza"])}, argparse.Namespace(profile=None), rig, server

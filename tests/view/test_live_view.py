@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import p3dof
-from p3dof.cueing.washout import load_profile, save_profile
+from p3dof.cueing import load_profile, save_profile
 from p3dof.runtime.controls import GAIN_RAMP_PER_S, Controls
 from p3dof.runtime.pipeline import ROW_FIELDS, Pipeline
 from p3dof.telemetry import GameState, ReplaySource, TelemetrySample, open_source
@@ -592,7 +592,7 @@ def test_save_profile_into_a_rig_files_inline_table(tmp_path):
 def test_channel_gains_act_on_their_own_channel():
     """heave = 0 silences the heave washout only; rotation = 0 the rotational cue only; tilt = 0
     the tilt coordination only (each against the same run with all gains at 1)."""
-    from p3dof.cueing.washout import MotionCueing
+    from p3dof.cueing import MotionCueing
 
     s = [TelemetrySample(i * 0.01, (-4.0, 2.0, 3.0 * math.sin(i * 0.05)), (0.2, -0.1, 0.0)) for i in range(300)]
 
