@@ -26,8 +26,8 @@ LAYERS: dict[str, int] = {
     # (two folders on one layer do not import each other)
     "p3dof": 0,  # the modules directly in p3dof/: exceptions, registry, files, outputs, parallel, signals
     "model": 1,
-    "telemetry": 1,
     "engines": 2,
+    "telemetry": 2,  # its samples are in the model's units (the one standard gravity)
     "calibration": 2,
     "solvers": 3,  # the top-level solvers package, and p3dof/solving.py that finds it
     "cad": 3,

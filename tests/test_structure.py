@@ -166,9 +166,7 @@ from tests.architecture import LAYERS, MAX_LINES, cycles, folder_of, graph, upwa
 
 # cycles and sizes left from before the re-layout, each with the work that removes it (issue 23);
 # the tests fail on any other, and on an entry here that no longer occurs
-KNOWN_CYCLES: list[list[str]] = [
-    ["p3dof.cueing.effects", "p3dof.cueing.mpc", "p3dof.cueing.perception", "p3dof.cueing.washout"],
-]
+KNOWN_CYCLES: list[list[str]] = []
 KNOWN_LARGE = {
     "p3dof.cli.runtime",
     "p3dof.model.rig",

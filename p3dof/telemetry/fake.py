@@ -22,7 +22,7 @@ from p3dof.exceptions import InvalidInputError
 from p3dof.telemetry.fake_ac import FakeUdpGame
 from p3dof.telemetry.generic import encode_generic, parse_layout
 from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
-from p3dof.telemetry.sample import GameState, TelemetrySample
+from p3dof.telemetry.sample import G, GameState, TelemetrySample
 
 __all__ = ["FAKE_GAMES", "FakeGame", "FakeUdpSender"]
 
@@ -135,7 +135,7 @@ class _F1Car(_WorldCar):
             self.ego(self.v),
             self.ego(f),
             self.ego(-left),
-            (s.accel[1] / 9.80665, s.accel[0] / 9.80665, s.accel[2] / 9.80665),
+            (s.accel[1] / G, s.accel[0] / G, s.accel[2] / G),
             (s.orientation[2], s.orientation[1], s.orientation[0]),
         )
 
