@@ -46,10 +46,10 @@ yaw sign) in the rig's ``[cueing.sources.gt7]`` profile and report it.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import socket
 import struct
-import ipaddress
 import time
 from typing import Any
 from urllib.parse import parse_qs, urlparse
