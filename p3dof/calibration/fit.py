@@ -207,6 +207,12 @@ def calibrate(
     n = len(measurements)
     if n < 3:
         raise CalibrationError(f"{n} pose(s): a calibration needs at least 3 (a dozen for 0.1 deg)")
+    distinct = len(np.unique(np.round(np.degrees(measurements.crank), 6), axis=0))
+    if distinct < 3:  # the same pose measured again adds no direction, only a repeat of its readings
+        raise CalibrationError(
+            f"{n} rows but only {distinct} distinct crank pose(s): a calibration needs at least 3 different poses "
+            "(`p3dof calibrate --plan N` suggests them)"
+        )
     x0 = _pack(np.zeros(3), legs0)
     pred0, ok0 = model.predict(x0)
     if DATUM in free and ok0.all():  # the readings' zero: start from its least-squares value alone
@@ -284,7 +290,11 @@ def calibrate(
         raise CalibrationError(f"the fit moved {PARAMETERS[i][0]} by {change[i]:+.3g} {PARAMETERS[i][1]}: {_MISMATCH}")
     Jz = model.jacobian(xh, free) @ V
     rss = float(sol.fun @ sol.fun)
-    s2 = rss / (m - k)
+    # the residuals are weighted by the stated measurement uncertainty: a fit better than that
+    # (rss / (m - k) < 1, e.g. repeated or simulated noise-free readings) does not make the result
+    # more certain than the instrument, so the stated sigma is the floor of the standard errors
+    s2 = max(rss / (m - k), 1.0)
+    sigma_fit = math.sqrt(rss / (m - k))
     try:
         cov_z = s2 * np.linalg.inv(Jz.T @ Jz)
     except np.linalg.LinAlgError:
@@ -311,7 +321,7 @@ def calibrate(
         rms_before=_rms(pred0 - meas, cols),
         rms_after=_rms(res_after, cols),
         max_after={_LABEL[c]: float(np.max(np.abs(_human(res_after, cols)[:, i]))) for i, c in enumerate(cols)},
-        sigma=math.sqrt(s2),
+        sigma=sigma_fit,
         crank_errors=xh[:3].copy(),
         zero_offsets=offsets0 + xh[:3],
         legs=legs,

@@ -83,7 +83,8 @@ class CalibrationResult:
         rms_before, rms_after: RMS residual per column [deg, deg, mm] with the rig file's and the
             fitted parameters.
         max_after: Largest absolute residual per column after the fit [deg, deg, mm].
-        sigma: Residual standard deviation of the weighted fit (1.0 = as precise as stated).
+        sigma: Residual standard deviation of the weighted fit (1.0 = as precise as stated; the
+            standard errors use at least the stated precision, so a fit below 1 does not shrink them).
         crank_errors: Fitted true-minus-believed crank angles [rad], (3,).
         zero_offsets: The rig file's new zero offsets [rad], (3,) (old + crank error).
         legs: The fitted per-leg geometry.

@@ -428,3 +428,20 @@ def test_accuracy_study_runs_and_improves_the_rig(rig):
     assert a.rms < 0.2 and a.tilt_after < a.tilt_before and a.heave_after < a.heave_before
     b = accuracy(rig, 6, seeds=2, heave=False)
     assert b.common_seen == 0.0 and b.rms_differential < 0.2 and b.heave_after == pytest.approx(b.heave_before, rel=0.2)
+
+
+def test_repeated_poses_are_not_more_poses_and_noise_free_readings_keep_the_stated_uncertainty(rig, poses12):
+    """The same pose measured a dozen times is one pose (refused, with the count of distinct ones);
+    readings better than the stated instrument (noise-free here) leave the standard errors at what
+    that instrument allows, not at zero."""
+    built = LegGeometry.from_design(rig.geometry)
+    e = np.radians([1.0, -1.5, 0.5])
+    rng = np.random.default_rng(0)
+    one = simulate(np.repeat(poses12[:2], 6, axis=0), e, built, rng, sigma_deg=0.05, sigma_mm=0.2)
+    with pytest.raises(CalibrationError, match="only 2 distinct crank pose"):
+        calibrate(rig, one, sigma_deg=0.05, sigma_mm=0.2)
+    exact = simulate(poses12, e, built, rng, sigma_deg=0.0, sigma_mm=0.0)
+    res = calibrate(rig, exact, sigma_deg=0.05, sigma_mm=0.2)
+    std = np.array([res.parameter(f"zero{n}").std for n in (1, 2, 3)])
+    assert res.sigma < 0.01 and np.all(std > 1e-3), (res.sigma, std)  # deg: a 0.05 deg level's worth
+    assert np.abs(np.degrees(res.crank_errors - e)).max() < 1e-6
