@@ -137,7 +137,8 @@ def test_one_limits_configuration_reaches_every_layer():
 
 
 def test_gain_study_agrees_with_the_run_summary():
-    from p3dof.runtime.pipeline import Pipeline, gain_study
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.studies.gains import gain_study
     from p3dof.telemetry import open_source
 
     pipe = Pipeline(open_source("sample"))

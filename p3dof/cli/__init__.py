@@ -1,7 +1,9 @@
 """The ``p3dof`` command line. Human units (mm, deg) at this edge only, always labelled.
 
 The commands are grouped by family, one module each: :mod:`~p3dof.cli.kinematics` (ik, fk, urdf,
-workspace), :mod:`~p3dof.cli.runtime` (demo, run, view, record, fake-game, fake-ac),
+workspace), :mod:`~p3dof.cli.run` (demo, run, assess: a run assembled by
+:class:`p3dof.runtime.session.Session`), :mod:`~p3dof.cli.tune` (tune), :mod:`~p3dof.cli.runtime`
+(view, record, fake-game, dcs-export, fake-ac),
 :mod:`~p3dof.cli.hardware` (emulate, device), :mod:`~p3dof.cli.rigcmd` (rig init/check/show),
 :mod:`~p3dof.cli.tools` (bench, scene, reference-poses), :mod:`~p3dof.cli.vr` (vr-setup,
 vr-monitor), :mod:`~p3dof.cli.cadcmd` (cad), :mod:`~p3dof.cli.calibrate` (calibrate) and
@@ -19,7 +21,7 @@ import threading
 from typing import NoReturn
 
 from p3dof import __version__
-from p3dof.cli import cadcmd, calibrate, guided, hardware, kinematics, rigcmd, runtime, sizing, tools, vr
+from p3dof.cli import cadcmd, calibrate, guided, hardware, kinematics, rigcmd, run, runtime, sizing, tools, tune, vr
 from p3dof.cli._common import (
     EXIT_CODES,
     EXIT_DEVICE,
@@ -70,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"p3dof {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for family in (kinematics, runtime, hardware, rigcmd, calibrate, guided, sizing, tools, vr, cadcmd):
+    for family in (kinematics, run, tune, runtime, hardware, rigcmd, calibrate, guided, sizing, tools, vr, cadcmd):
         family.add_parsers(sub)
     return parser
 

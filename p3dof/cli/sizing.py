@@ -19,21 +19,10 @@ def _motion(args: argparse.Namespace, url: str, profile: Any) -> Any:
     motion the fix search re-runs for each candidate)."""
     import numpy as np
 
-    from p3dof.model.kinematics import Platform
-    from p3dof.runtime.pipeline import Pipeline
-    from p3dof.runtime.sinks import SimulatedMotors
-    from p3dof.telemetry import open_source
+    from p3dof.runtime.session import Session
 
     def run(rig: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        pipe = Pipeline(
-            open_source(url),
-            SimulatedMotors.for_rig(rig),
-            profile=profile,
-            platform=Platform(rig.geometry),
-            limits=rig.limits,
-            park=rig.park,
-        )
-        rep = pipe.run_offline(duration=args.duration, progress=False)
+        rep = Session.from_rig(rig, url, profile=profile, solver="closed-form").run(args.duration, offline=True)
         return rep.t, rep.actual, rep.active
 
     return run
@@ -44,11 +33,9 @@ def cmd_size(args: argparse.Namespace) -> int:
     and (when it is not OK) the fix, re-run and verified: what to buy."""
     from p3dof.cli.runtime import _recording_url, open_recording_source
     from p3dof.cueing.washout import load_profile
-    from p3dof.model.kinematics import Platform
     from p3dof.model.rig import template
     from p3dof.outputs import check_output_dir, check_output_file
-    from p3dof.runtime.pipeline import Pipeline
-    from p3dof.runtime.sinks import SimulatedMotors
+    from p3dof.runtime.session import Session
     from p3dof.sizing.torque import assess_run, plot_torque, search_fix
 
     out = check_output_dir(args.out) if args.out else None  # before minutes of work
@@ -62,15 +49,8 @@ def cmd_size(args: argparse.Namespace) -> int:
     url = _recording_url(args.recording)
     profile = load_profile(args.profile if args.profile else rig.profile_for(url))
     source = open_recording_source(args.recording)  # no usable sample: exit 5, as assess and tune
-    pipe = Pipeline(
-        source,
-        SimulatedMotors.for_rig(rig),
-        profile=profile,
-        platform=Platform(rig.geometry),
-        limits=rig.limits,
-        park=rig.park,
-    )
-    rep = pipe.run_offline(duration=args.duration, progress=not args.json and sys.stderr.isatty())
+    session = Session.from_rig(rig, source, profile=profile, solver="closed-form")  # as the fix search runs it
+    rep = session.run(args.duration, offline=True, progress=not args.json and sys.stderr.isatty())
     if len(rep.t) < 3:
         raise InvalidInputError(
             "--duration", args.duration, f"{len(rep.t)} control tick(s) are too short to judge the torque: give more"

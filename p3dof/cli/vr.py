@@ -59,21 +59,9 @@ def cmd_vr_setup(args: argparse.Namespace) -> int:
     print(f"then: p3dof run --source URL --pose-out {where}; calibrate OXRMC with the rig at home, facing forward")
     if args.session:
         from p3dof.controllers.oxrmc import parasitic_motion
-        from p3dof.cueing.washout import load_profile
-        from p3dof.runtime.pipeline import Pipeline
-        from p3dof.runtime.sinks import SimulatedMotors
-        from p3dof.telemetry import open_source
+        from p3dof.runtime.session import Session
 
-        pipe = Pipeline(
-            open_source("sample"),
-            SimulatedMotors.for_rig(rig),
-            solver=rig.solver,
-            profile=load_profile(rig.profile_for("sample")),
-            platform=platform,
-            limits=rig.limits,
-            park=rig.park,
-        )
-        rep = pipe.run_offline(progress=False)
+        rep = Session.from_rig(rig, "sample").run(offline=True)  # the rig's profile, solver and motor model
         par = parasitic_motion(rep.actual, rep.target, platform, c, rep.active)
         print(f"on the bundled session ({par.ticks} ticks, the rig's motor model), at the CoR:")
         for line in par.lines():

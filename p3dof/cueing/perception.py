@@ -343,7 +343,7 @@ def assess(
 
 
 def assess_report(report: Any, platform: Any) -> CueingQuality:
-    """:func:`assess` of a :class:`~p3dof.runtime.pipeline.RunReport` (its arrays and soft-limit counters),
+    """:func:`assess` of a :class:`~p3dof.runtime.report.RunReport` (its arrays and soft-limit counters),
     over the driven span only: from the first to the last tick the telemetry drove the seat. A run
     that was cut (an e-stop latched at the end, a signal, the device lost; ``summary.cut_short``) is
     marked :attr:`CueingQuality.partial`: the seat standing still after an e-stop is not scored as

@@ -19,8 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,91 +32,22 @@ from p3dof.model.values import Target
 from p3dof.model.workspace import WorkspaceLimiter
 from p3dof.outputs import CsvStream
 from p3dof.runtime.controls import Controls, Gains
-from p3dof.runtime.motor import StepperBank, StepperSettings
+from p3dof.runtime.realtime import sleep_until
+from p3dof.runtime.report import Counters, EndedBy, RunReport, RunSummary, tracking_rms_deg
 from p3dof.runtime.sinks import SimulatedMotors, Sink
 from p3dof.telemetry.base import Source
-from p3dof.telemetry.sample import CSV_COLUMNS, GameState, TelemetrySample
+from p3dof.telemetry.sample import GameState, TelemetrySample
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 log = logging.getLogger("p3dof.runtime.pipeline")
 
 
-def realtime_priority(cpu: int | None = None) -> list[str]:
-    """Pin this process to one CPU and raise its scheduling priority, as far as the OS allows
-    (``run --realtime``; off by default). Returns what was done, one line each; what the OS refuses
-    is said, never raised (SCHED_FIFO needs root or CAP_SYS_NICE on Linux)."""
-    import os
-
-    done: list[str] = []
-    if hasattr(os, "sched_setaffinity"):
-        cpus = sorted(os.sched_getaffinity(0))
-        want = cpus[-1] if cpu is None else cpu
-        try:
-            os.sched_setaffinity(0, {want})
-            done.append(f"pinned to CPU {want}")
-        except OSError as e:
-            done.append(f"could not pin to CPU {want}: {e.strerror}")
-    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_FIFO"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
-            done.append("SCHED_FIFO priority 50")
-            return done
-        except OSError as e:
-            done.append(f"no SCHED_FIFO ({e.strerror}; needs root or CAP_SYS_NICE)")
-    try:
-        os.nice(-10)
-        done.append("nice -10")
-    except (OSError, AttributeError) as e:
-        done.append(f"priority unchanged ({getattr(e, 'strerror', e)})")
-    return done
-
-
 Observer = Callable[["Pipeline", tuple[float, ...]], None]
-"""Called after every tick with the pipeline and the tick's row (:data:`ROW_FIELDS`)."""
+"""Called after every tick with the pipeline and the tick's row (:data:`p3dof.runtime.report.ROW_FIELDS`)."""
 
-__all__ = [
-    "MOTORS_COLUMNS",
-    "ROW_FIELDS",
-    "GainPoint",
-    "Pipeline",
-    "RunReport",
-    "RunSummary",
-    "command_law",
-    "gain_study",
-]
-
-# one recorded row per tick, by name: (column, width)
-_COLUMNS: tuple[tuple[str, int], ...] = (
-    ("t", 1),
-    ("desired", 3),
-    ("commanded", 3),
-    ("actual", 3),
-    ("target", 3),
-    ("raw_target", 3),
-    ("telemetry", 6),
-    ("active", 1),
-)
-_WIDTH = sum(w for _, w in _COLUMNS)
-
-
-MOTORS_COLUMNS = (
-    "t_s",
-    *(f"{kind}{n}_rad" for kind in ("desired", "commanded", "actual") for n in (1, 2, 3)),
-    "target_heave_m",
-    "target_roll_rad",
-    "target_pitch_rad",
-    "telemetry_active",
-)
-"""Columns of ``motors.csv`` (one row per control tick, SI units)."""
-
-ROW_FIELDS: tuple[str, ...] = (
-    *MOTORS_COLUMNS[:13],  # t, desired, commanded, actual, target
-    *(f"raw_target_{dof}" for dof in ("heave_m", "roll_rad", "pitch_rad")),
-    *CSV_COLUMNS[1:7],  # the telemetry sample's accelerations and rates
-    "active",
-    "latency_s",
-)
-"""What an observer's row holds, in order (one row per tick; ``target`` after the soft limit,
-``raw_target`` before it; ``active``: 1.0 when telemetry drives the platform)."""
+__all__ = ["Observer", "Pipeline", "command_law"]
 
 
 def command_law(
@@ -139,135 +69,6 @@ def _smoothstep(x: float) -> float:
     """0 -> 1 with zero slope at both ends (C1): the soft start's blend."""
     x = min(1.0, max(0.0, x))
     return x * x * (3.0 - 2.0 * x)
-
-
-@dataclass
-class RunSummary:
-    """What a run did, for people (``p3dof demo``/``run`` print it) and scripts (``--json``).
-
-    Attributes:
-        solver, source, sink: What ran.
-        rate_hz: Control rate [Hz].
-        samples: Control ticks; active_samples: of which driven by telemetry.
-        telemetry: Source counters (received, accepted, rejected by reason, restarts).
-        samples_rejected: Telemetry samples rejected.
-        soft_limit_ticks: Ticks whose target was in the soft-limit zone (beyond the knee of the way to
-            the workspace edge: compressed, never outside).
-        beyond_edge_ticks: Ticks whose cueing target was beyond the workspace edge itself (the soft
-            limit brought it inside): the cueing asked for more than the rig has.
-        limit_violations, rate_violations: Commands beyond a limit (must be 0).
-        solver_failures: Solver steps that failed (the previous angles were held).
-        device_lost_at_s: Session time the device was lost for good (the run ended there), or None.
-        watchdog_trips, overruns: Telemetry losses; late ticks.
-        latency_ms_p50, latency_ms_p99, latency_ms_max: Tick latency [ms].
-        sim_time_s, wall_time_s, real_time_factor: Session time, wall time and their ratio.
-        motor_gain_k: The gain k.
-        motors_deg: Per motor min/max desired angle [deg].
-        tracking_rms_deg: RMS of desired - actual [deg].
-        gain_k_rms_deg: RMS tracking error of the stepper model for other gains (offline runs).
-        device: Device counters (device runs).
-        files: Files written.
-        interrupted: The run was stopped by Ctrl-C / a signal.
-        cueing: The cueing's own counters (MPC: solves, fallbacks, solve time p50/p99 [ms]).
-        perception: The cueing-quality report (:meth:`p3dof.cueing.perception.CueingQuality.as_dict`),
-            when one was made (``demo``, ``run --out``, ``assess``).
-        torque: The motor-torque report (:meth:`p3dof.sizing.torque.TorqueReport.as_dict`), likewise.
-        events: What happened to the motion, in order: ``{"t_s": session time, "event": what}`` for
-            e-stops and their resets, pauses and resumes, parks, telemetry lost and back, the device
-            lost, a signal.
-        ended_by: Why the run ended: ``"end of recording"``, ``"duration"``, ``"signal"`` (Ctrl-C,
-            SIGTERM, SIGHUP), ``"device lost"`` or ``"stopped"`` (:meth:`Pipeline.stop`).
-        estop_latched_at_s: Session time of the e-stop that was still latched at the end, or None.
-        driven_s: Session time the telemetry actually drove the seat [s] (active ticks).
-        game: The game that sent the telemetry, where a source names it (``--source auto``: the
-            one it found), else None.
-    """
-
-    solver: str
-    source: str
-    sink: str
-    rate_hz: float
-    samples: int
-    active_samples: int
-    telemetry: dict[str, Any]
-    samples_rejected: int
-    soft_limit_ticks: int
-    beyond_edge_ticks: int
-    limit_violations: int
-    rate_violations: int
-    watchdog_trips: int
-    overruns: int
-    latency_ms_p50: float
-    latency_ms_p99: float
-    latency_ms_max: float
-    sim_time_s: float
-    wall_time_s: float
-    real_time_factor: float
-    motor_gain_k: float
-    motors_deg: dict[str, dict[str, float]] = field(default_factory=dict)
-    tracking_rms_deg: float | None = None
-    gain_k_rms_deg: dict[str, float] = field(default_factory=dict)
-    device: dict[str, Any] = field(default_factory=dict)
-    files: list[str] = field(default_factory=list)
-    interrupted: bool = False
-    solver_failures: int = 0
-    device_lost_at_s: float | None = None
-    perception: dict[str, Any] | None = None
-    cueing: dict[str, Any] = field(default_factory=dict)
-    torque: dict[str, Any] | None = None
-    events: list[dict[str, Any]] = field(default_factory=list)
-    ended_by: str = "duration"
-    estop_latched_at_s: float | None = None
-    driven_s: float = 0.0
-
-    @property
-    def cut_short(self) -> bool:
-        """The session did not run as planned: an e-stop latched at the end, a signal, the device lost."""
-        return self.estop_latched_at_s is not None or self.ended_by in ("signal", "device lost", "stopped")
-
-    game: str | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        """Plain data for JSON."""
-        return asdict(self)
-
-
-@dataclass
-class RunReport:
-    """What a run did: recorded arrays (SI units, one row per control tick) and the summary.
-
-    Attributes:
-        t: (N,) session time [s].
-        desired: (N, 3) solver output [rad].
-        commanded: (N, 3) after the gain k and the limits [rad].
-        actual: (N, 3) reported by the sink (or = commanded) [rad].
-        target: (N, 3) heave [m], roll, pitch [rad] after the soft limit.
-        raw_target: (N, 3) before it.
-        telemetry: (N, 6) ax, ay, az [m/s^2], wx, wy, wz [rad/s] of the sample in use.
-        active: (N,) bool: telemetry driving the platform (False: watchdog / parking).
-        summary: :class:`RunSummary`.
-    """
-
-    t: np.ndarray
-    desired: np.ndarray
-    commanded: np.ndarray
-    actual: np.ndarray
-    target: np.ndarray
-    raw_target: np.ndarray
-    telemetry: np.ndarray
-    active: np.ndarray
-    summary: RunSummary
-
-    @classmethod
-    def from_rows(cls, rows: list[tuple[float, ...]], summary: RunSummary) -> RunReport:
-        data = np.array(rows, float).reshape(-1, _WIDTH)
-        cols: dict[str, np.ndarray] = {}
-        i = 0
-        for name, w in _COLUMNS:
-            cols[name] = data[:, i] if w == 1 else data[:, i : i + w]
-            i += w
-        cols["active"] = cols["active"].astype(bool)
-        return cls(summary=summary, **cols)
 
 
 class Pipeline:
@@ -350,9 +151,9 @@ class Pipeline:
         if not (isinstance(ramp_time, (int, float)) and math.isfinite(ramp_time) and 0.0 <= ramp_time <= 60.0):
             raise InvalidInputError("ramp_time", ramp_time, "must be in [0, 60] s")
         self.ramp_time = float(ramp_time)
-        self.park_pose = park if park is not None else Target()
-        self._park_angles = self.platform.inverse(self.park_pose, saturate=True).motor_angles
-        self.park_pose = self.platform.inverse(self.park_pose, saturate=True).target
+        parked = self.platform.inverse(park if park is not None else Target(), saturate=True)  # solved once
+        self._park_angles = parked.motor_angles
+        self.park_pose = parked.target
         self.notice = notice
         self.notice_interval = notice_interval
         self.stream = stream
@@ -400,18 +201,7 @@ class Pipeline:
         self._gains = Gains()
         self._resync = False
         self._desired = np.zeros(3)
-        self.counters = {
-            "ticks": 0,
-            "active_ticks": 0,
-            "soft_limited": 0,
-            "beyond_edge": 0,
-            "limit_violations": 0,
-            "rate_violations": 0,
-            "overruns": 0,
-            "watchdog_trips": 0,
-            "solver_failures": 0,
-            "estop_ticks": 0,
-        }
+        self.counters = Counters()
         self.device_lost_at: float | None = None
         self._lat: list[float] = []
         self._was_active = False
@@ -453,19 +243,19 @@ class Pipeline:
                 pk = self.park_pose
                 raw = Target(*(p + a * (c - p) for p, c in zip(pk.as_array(), raw.as_array())))
             target, sat = self.limiter(raw)
-            self.counters["soft_limited"] += int(sat)
-            self.counters["beyond_edge"] += int(self.limiter.beyond_edge)
-            self.counters["active_ticks"] += 1
+            self.counters.soft_limited += int(sat)
+            self.counters.beyond_edge += int(self.limiter.beyond_edge)
+            self.counters.active_ticks += 1
         else:
             if self._was_active and not live:
-                self.counters["watchdog_trips"] += 1
+                self.counters.watchdog_trips += 1
             self.cueing.reset()
             self._level = 0.0
             raw = target = self.park_pose
         self._was_active = active
         if estop:
-            self.counters["estop_ticks"] += 1  # latched: nothing is commanded, the motors hold
-            self.counters["ticks"] += 1
+            self.counters.estop_ticks += 1  # latched: nothing is commanded, the motors hold
+            self.counters.ticks += 1
         else:
             self._command(target, now)
         lat = time.perf_counter() - t0
@@ -496,7 +286,7 @@ class Pipeline:
         for (on, off), new, old in zip(self._EVENT_NAMES, flags, self._flags):
             if new != old:
                 if on == "telemetry":
-                    if not new and self.counters["active_ticks"] == 0:
+                    if not new and self.counters.active_ticks == 0:
                         continue  # never had telemetry: not "lost"
                     text = "telemetry driving" if new else off
                 else:
@@ -531,19 +321,19 @@ class Pipeline:
         try:
             self._desired = self.solver.step(target, self.dt).motor_angles
         except P3dofError as e:  # a failed step keeps the last desired angles; the next one works
-            self.counters["solver_failures"] += 1
-            if self.counters["solver_failures"] <= 3 or self.counters["solver_failures"] % 1000 == 0:
+            self.counters.solver_failures += 1
+            if self.counters.solver_failures <= 3 or self.counters.solver_failures % 1000 == 0:
                 log.warning("t=%.3f s: solver step failed (%s); holding", now, e)
         prev = self.commanded
         cmd = command_law(self._desired, self.actual, prev, self.k, self.limits, self.dt, self._cmd_v)
         self._cmd_v = (cmd - prev) / self.dt
         # independent check of what leaves the pipeline
-        self.counters["limit_violations"] += int(np.any(np.abs(cmd) > self.limits.position))
-        self.counters["rate_violations"] += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
+        self.counters.limit_violations += int(np.any(np.abs(cmd) > self.limits.position))
+        self.counters.rate_violations += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
         self.commanded = cmd
         act = self.sink.write(now, cmd, self.dt)
         self.actual = cmd.copy() if act is None else np.asarray(act, float)
-        self.counters["ticks"] += 1
+        self.counters.ticks += 1
 
     # ------------------------------------------------------------------------- runs
     def run_offline(self, duration: float | None = None, progress: bool = True) -> RunReport:
@@ -564,15 +354,17 @@ class Pipeline:
                     bar.update(1)
         except KeyboardInterrupt:  # Ctrl-C / SIGTERM: stop, report what ran
             interrupted = True
-            self.events.append((self.counters["ticks"] * self.dt, "signal"))
+            self.events.append((self.counters.ticks * self.dt, "signal"))
         finally:
             if bar is not None:
                 bar.close()
             self.sink.close()
             self.source.close()
-        rep = self._report(time.perf_counter() - wall0, self.counters["ticks"] * self.dt)
+        rep = self._report(time.perf_counter() - wall0, self.counters.ticks * self.dt)
         rep.summary.interrupted = interrupted
-        rep.summary.ended_by = "signal" if interrupted else ("duration" if duration is not None else "end of recording")
+        rep.summary.ended_by = (
+            EndedBy.SIGNAL if interrupted else (EndedBy.DURATION if duration is not None else EndedBy.END_OF_RECORDING)
+        )
         return rep
 
     replay_tail = 1.0
@@ -594,7 +386,7 @@ class Pipeline:
         wall0 = time.monotonic()
         k = 0
         interrupted = False
-        ended_by = "duration"
+        ended_by = EndedBy.DURATION
         try:
             while (duration is None or k * self.dt <= duration) and not self._stop_requested.is_set():
                 if (
@@ -602,25 +394,23 @@ class Pipeline:
                     and self.source.exhausted
                     and k * self.dt > self.source.duration + self.replay_tail
                 ):
-                    ended_by = "end of recording"
+                    ended_by = EndedBy.END_OF_RECORDING
                     break  # a recording played on the wall clock (file://, ibt://) ends after its last sample
                 due = wall0 + k * self.dt
-                now = time.monotonic()
-                if now < due:
-                    time.sleep(due - now)
-                elif now - due > self.dt:
-                    self.counters["overruns"] += 1
+                now = sleep_until(due)
+                if now - due > self.dt:
+                    self.counters.overruns += 1
                     k = math.floor((now - wall0) / self.dt)  # skip ahead, do not bunch ticks
                 self.tick(k * self.dt)
                 self._wait_notice(k)
                 k += 1
         except KeyboardInterrupt:
             interrupted = True
-            ended_by = "signal"
+            ended_by = EndedBy.SIGNAL
             self.events.append((k * self.dt, "signal"))
         except DeviceLostError as e:  # nothing more can be commanded; the state of the rig is unknown
             self.device_lost_at = k * self.dt
-            ended_by = "device lost"
+            ended_by = EndedBy.DEVICE_LOST
             self.events.append((self.device_lost_at, "device lost"))
             log.error("device lost at t = %.2f s: %s", self.device_lost_at, e)
         finally:
@@ -630,8 +420,8 @@ class Pipeline:
             finally:
                 self.sink.close()
                 self.source.close()
-        if self._stop_requested.is_set() and ended_by == "duration":
-            ended_by = "stopped"
+        if self._stop_requested.is_set() and ended_by == EndedBy.DURATION:
+            ended_by = EndedBy.STOPPED
         rep = self._report(time.monotonic() - wall0, k * self.dt)
         rep.summary.interrupted = interrupted
         rep.summary.ended_by = ended_by
@@ -658,10 +448,7 @@ class Pipeline:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if realtime:
-                due = wall0 + k * self.dt
-                now = time.monotonic()
-                if now < due:
-                    time.sleep(due - now)
+                sleep_until(wall0 + k * self.dt)
             self._command(self.park_pose, k * self.dt)
             k += 1
             home = self._park_angles
@@ -686,17 +473,17 @@ class Pipeline:
             source=self.source.url,
             sink=self.sink.name,
             rate_hz=self.rate,
-            samples=c["ticks"],
-            active_samples=c["active_ticks"],
+            samples=c.ticks,
+            active_samples=c.active_ticks,
             telemetry=st.as_dict(),
             samples_rejected=st.rejected_total,
             cueing=self.cueing.timing() if hasattr(self.cueing, "timing") else {},
-            soft_limit_ticks=c["soft_limited"],
-            beyond_edge_ticks=c["beyond_edge"],
-            limit_violations=c["limit_violations"],
-            rate_violations=c["rate_violations"],
-            watchdog_trips=c["watchdog_trips"],
-            overruns=c["overruns"],
+            soft_limit_ticks=c.soft_limited,
+            beyond_edge_ticks=c.beyond_edge,
+            limit_violations=c.limit_violations,
+            rate_violations=c.rate_violations,
+            watchdog_trips=c.watchdog_trips,
+            overruns=c.overruns,
             latency_ms_p50=float(np.percentile(lat, 50) * 1e3),
             latency_ms_p99=float(np.percentile(lat, 99) * 1e3),
             latency_ms_max=float(lat.max() * 1e3),
@@ -705,11 +492,11 @@ class Pipeline:
             real_time_factor=sim_time / wall if wall > 0 else math.inf,
             motor_gain_k=self.k,
             device=self.sink.stats(),
-            solver_failures=c["solver_failures"],
+            solver_failures=c.solver_failures,
             device_lost_at_s=self.device_lost_at,
             events=[{"t_s": round(t, 6), "event": e} for t, e in self.events],
             estop_latched_at_s=self._latched_estop_at(),
-            driven_s=c["active_ticks"] * self.dt,
+            driven_s=c.active_ticks * self.dt,
             game=getattr(self.source, "game", None) if not self.source.replay else None,
         )
         rep = RunReport.from_rows(self._rows, summary)
@@ -725,51 +512,8 @@ class Pipeline:
         return rep
 
 
-def tracking_rms_deg(desired: np.ndarray, actual: np.ndarray) -> float:
-    """RMS over motors and ticks of desired - actual [deg]."""
-    return float(np.degrees(np.sqrt(np.mean(np.square(desired - actual)))))
-
-
-def _progress_bar(n: int) -> Any:
+def _progress_bar(n: int) -> tqdm:
     """A tqdm bar on stderr in control ticks (tqdm handles non-TTY output)."""
     from tqdm import tqdm
 
     return tqdm(total=n, unit="tick", file=sys.stderr, leave=False, mininterval=0.2, desc="replay")
-
-
-@dataclass(frozen=True)
-class GainPoint:
-    """RMS tracking error of the stepper model [deg] with gain ``k``."""
-
-    k: float
-    rms_deg: float
-
-
-def gain_study(
-    report: RunReport,
-    limits: MotorLimits,
-    ks: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0),
-    settings: StepperSettings | None = None,
-) -> list[GainPoint]:
-    """RMS tracking error [deg] of the stepper model for several gains k on the same desired run.
-
-    The same :func:`command_law` and tick period (``1 / rate``) as the pipeline, so for the run's
-    own k (and a simulated sink with the same ``settings``) the figure equals the run summary's
-    ``tracking_rms_deg``.
-    """
-    out = []
-    dt = 1.0 / report.summary.rate_hz
-    for k in ks:
-        bank = StepperBank(settings)
-        prev = np.zeros(3)
-        act = np.zeros(3)
-        acts = np.empty_like(report.desired)
-        vel = np.zeros(3)
-        for i, d in enumerate(report.desired):
-            cmd = command_law(d, act, prev, k, limits, dt, vel)
-            vel = (cmd - prev) / dt
-            prev = cmd
-            act = bank.update(prev, dt)
-            acts[i] = act
-        out.append(GainPoint(float(k), tracking_rms_deg(report.desired, acts) if len(acts) else 0.0))
-    return out

@@ -8,23 +8,29 @@ tick and returns the actual motor angles if it knows them.
 ``simulated``             the stepper model (:mod:`p3dof.runtime.motor`) standing in for the rig
 ``csv``                   commands written to a CSV file
 ``device``                a p3dof motor controller over serial (:class:`p3dof.driver.DeviceSink`)
+``serial-string``         FlyPT/SimTools-style output strings over serial (:mod:`p3dof.controllers.strings`)
+``udp-string``            the same over UDP
+``smc3``                  SMC3 boards (:mod:`p3dof.controllers.smc3`)
 ========================  ==========================================================
+
+:func:`p3dof.runtime.session.open_sink` picks one by the URL's scheme (:func:`sink_for_url`).
 """
 
 from __future__ import annotations
 
 import abc
 import csv
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
 from p3dof.model.limits import MotorLimits
-from p3dof.registry import Registry
+from p3dof.registry import Entry, Registry
 from p3dof.runtime.motor import StepperBank, StepperSettings
 
-__all__ = ["SINKS", "CsvSink", "SimulatedMotors", "Sink", "create_sink"]
+__all__ = ["POSE_OUTS", "SINKS", "CsvSink", "SimulatedMotors", "Sink", "create_sink", "sink_for_url", "url_scheme"]
 
 
 class Sink(abc.ABC):
@@ -130,21 +136,71 @@ class CsvSink(Sink):
 
 
 SINKS: Registry[type[Sink]] = Registry("sink")
+"""Every sink, by name. An entry's ``schemes`` are the URL schemes that choose it
+(:func:`sink_for_url`); the one entry with ``fallback=True`` takes a URL without a scheme (a serial
+port: ``COM3``, ``/dev/ttyACM0``) and any scheme no entry declares (pyserial's own: ``socket://``,
+``loop://``, ``rfc2217://`` ...); ``options`` are the keyword arguments it takes beyond ``url`` and
+``rig`` (:func:`p3dof.runtime.session.open_sink`). The driver and the controllers are named by
+``"module:Class"`` strings: this layer never imports them."""
 SINKS.add("simulated", "p3dof.runtime.sinks:SimulatedMotors", help="stepper model (no hardware)")
 SINKS.add("csv", "p3dof.runtime.sinks:CsvSink", help="commands to a CSV file")
-SINKS.add("device", "p3dof.driver.device:DeviceSink", ("serial",), "p3dof controller over serial/pyserial URL")
+SINKS.add(
+    "device",
+    "p3dof.driver.device:DeviceSink",
+    ("serial",),
+    "p3dof controller over serial/pyserial URL",
+    schemes=("socket", "loop", "rfc2217", "spy", "hwgrep", "alt", "cp2110"),
+    fallback=True,
+    options=("grace",),
+)
 SINKS.add(
     "serial-string",
     "p3dof.controllers.strings:SerialStringSink",
     ("serial",),
     "serial-string:///dev/ttyUSB0?format=<A{m1:0-1023}>...: FlyPT/SimTools-style strings over serial",
+    schemes=("serial-string",),
 )
-SINKS.add("smc3", "p3dof.controllers.smc3:Smc3Sink", ("serial",), "smc3://PORT: SMC3 boards ([A..][B..][C..] frames)")
+SINKS.add(
+    "smc3",
+    "p3dof.controllers.smc3:Smc3Sink",
+    ("serial",),
+    "smc3://PORT: SMC3 boards ([A..][B..][C..] frames)",
+    schemes=("smc3",),
+)
 SINKS.add(
     "udp-string",
     "p3dof.controllers.strings:UdpStringSink",
     help="udp-string://HOST:PORT?format=...: FlyPT/SimTools-style strings over UDP",
+    schemes=("udp-string",),
 )
+
+POSE_OUTS: Registry[Callable[..., Any]] = Registry("pose output")
+"""Where the achieved plate pose goes every tick (``--pose-out``): one factory
+``(url, platform, cor) -> observer`` that picks by the URL's scheme (``oxrmc://``, ``udp://``)."""
+POSE_OUTS.add(
+    "pose-out",
+    "p3dof.controllers:create_pose_out",
+    help="oxrmc://flypt|srs[?dir=DIR] (OpenXR-MotionCompensation) or udp://HOST:PORT (p3dof's datagram)",
+)
+
+
+def url_scheme(url: str) -> str:
+    """The scheme of a sink URL (``""`` for a plain port such as ``COM3`` or ``/dev/ttyACM0``)."""
+    return url.split("://", 1)[0] if "://" in url else ""
+
+
+def sink_for_url(url: str) -> Entry:
+    """The :data:`SINKS` entry a sink URL chooses: the one declaring its scheme, else the fallback
+    (the device driver, which hands the URL to pyserial)."""
+    scheme = url_scheme(url)
+    fallback = None
+    for e in SINKS:
+        if scheme and scheme in e.meta.get("schemes", ()):
+            return e
+        if e.meta.get("fallback"):
+            fallback = e
+    assert fallback is not None, "SINKS has no fallback entry"
+    return fallback
 
 
 def create_sink(name: str, *args: Any, **kwargs: Any) -> Sink:

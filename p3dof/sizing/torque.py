@@ -598,7 +598,7 @@ def assess_run(
     step_rate_source: str | None = None,
     signal: str = "auto",
 ) -> TorqueReport:
-    """:func:`assess_torque` of a run (:class:`p3dof.runtime.pipeline.RunReport`, the ticks telemetry
+    """:func:`assess_torque` of a run (:class:`p3dof.runtime.report.RunReport`, the ticks telemetry
     drove) on a :class:`p3dof.model.rig.Rig`, with the rig's ``[payload]`` unless given.
 
     ``signal``: ``"auto"`` (the reported angles unless they are a stair, see

@@ -529,7 +529,7 @@ class MotionResult:
 
     Attributes:
         source: The recording's URL; profile: the profile's name; gain: the master gain.
-        report: The :class:`~p3dof.runtime.pipeline.RunReport`.
+        report: The :class:`~p3dof.runtime.report.RunReport`.
         quality: The :class:`~p3dof.cueing.perception.CueingQuality` (its ``score`` is the perception score).
         geometry: The rig.
         seconds: Wall time of the run and the assessment [s].

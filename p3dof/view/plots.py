@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from p3dof.runtime.pipeline import RunReport
+    from p3dof.runtime.report import RunReport
 
 __all__ = ["plot_cueing", "plot_desired_vs_actual", "plot_motor_angles", "write_outputs"]
 
@@ -135,7 +135,7 @@ def write_outputs(
     """motors.csv (full float64 precision; skipped with ``motors_csv=False`` when the run streamed
     it), fig7_motor_angles.png, fig8_desired_vs_actual.png, cueing.png."""
     from p3dof.outputs import CsvStream
-    from p3dof.runtime.pipeline import MOTORS_COLUMNS
+    from p3dof.runtime.report import MOTORS_COLUMNS
 
     out = Path(out_dir)
     csv_path = out / "motors.csv"

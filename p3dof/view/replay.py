@@ -151,13 +151,13 @@ def read_cue_csv(directory: str | Path, t: np.ndarray) -> np.ndarray | None:
 
 
 def read_motors_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a ``motors.csv`` (see :data:`p3dof.runtime.pipeline.MOTORS_COLUMNS`) as arrays.
+    """Columns of a ``motors.csv`` (see :data:`p3dof.runtime.report.MOTORS_COLUMNS`) as arrays.
 
     Raises:
         InvalidInputError: Missing, unreadable, no header of that form, or no numeric rows.
     """
     from p3dof.files import require_regular_file
-    from p3dof.runtime.pipeline import MOTORS_COLUMNS
+    from p3dof.runtime.report import MOTORS_COLUMNS
 
     p = Path(path)
     if p.is_dir():
@@ -272,7 +272,7 @@ class RunReplay:
         self._seek_to: float | None = None
 
     def rows(self) -> list[tuple[float, ...]]:
-        """The recording as observer rows (:data:`p3dof.runtime.pipeline.ROW_FIELDS`)."""
+        """The recording as observer rows (:data:`p3dof.runtime.report.ROW_FIELDS`)."""
         c = self.cols
         nan = math.nan
         cue = self.cue

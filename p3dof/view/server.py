@@ -57,7 +57,7 @@ import numpy as np
 from p3dof.exceptions import InvalidInputError, P3dofError
 from p3dof.model.values import Target
 from p3dof.runtime.controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
-from p3dof.runtime.pipeline import ROW_FIELDS
+from p3dof.runtime.report import ROW_FIELDS
 from p3dof.view.hub import ViewHub
 
 log = logging.getLogger("p3dof.view")
@@ -335,7 +335,8 @@ class ViewServer:
             }  # fmt: skip
         lim = pipe.limits
         st["limits"] = {"position_rad": lim.position, "rate_radps": lim.rate, "accel_radps2": lim.accel}
-        st["counters"] = dict(pipe.counters)
+        counters = pipe.counters  # a pipeline's Counters, or a recorded run's dict
+        st["counters"] = counters.as_dict() if hasattr(counters, "as_dict") else dict(counters)
         src = pipe.source
         sample = pipe.latest
         age = row[f["t_s"]] - pipe.last_valid
@@ -345,7 +346,7 @@ class ViewServer:
             "timeout_s": pipe.watchdog_timeout,
             "age_s": age if math.isfinite(age) else None,
             "tripped": not math.isfinite(age) or age > pipe.watchdog_timeout,
-            "trips": pipe.counters.get("watchdog_trips", 0),
+            "trips": st["counters"].get("watchdog_trips", 0),
         }
         st["active"] = bool(row[f["active"]])
         gains = getattr(pipe, "live_gains", None)  # a recorded run has none

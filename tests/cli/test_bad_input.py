@@ -152,7 +152,7 @@ def _files(tmp):
     (tmp / "allbad.csv").write_text(header + "".join(f"{i * 0.01},nan,0,0,0,0,0,0,0,0,10,0\n" for i in range(50)))
     (tmp / "empty.csv").write_text(header)
     (tmp / "good.toml").write_text(t)
-    from p3dof.runtime.pipeline import MOTORS_COLUMNS
+    from p3dof.runtime.report import MOTORS_COLUMNS
 
     back = tmp / "backwards"
     back.mkdir()

@@ -217,7 +217,7 @@ def test_platform_never_leaves_workspace_in_demo_targets():
 def test_the_summary_tells_the_whole_story_of_an_e_stopped_run(capsys):
     """An e-stop at 7.5 s that stays latched: the summary says so (text and JSON) with the events and
     their times, and the cueing score covers the driven 7.5 s only, marked partial."""
-    from p3dof.cli.runtime import print_summary
+    from p3dof.cli.run import print_summary
     from p3dof.cueing.perception import assess_report
     from p3dof.runtime.controls import Controls
 
@@ -254,8 +254,8 @@ def test_the_summary_tells_the_whole_story_of_an_e_stopped_run(capsys):
 
 
 def test_a_string_sink_summary_has_its_own_counters_not_none(capsys):
-    from p3dof.cli.runtime import print_summary
-    from p3dof.runtime.pipeline import RunSummary
+    from p3dof.cli.run import print_summary
+    from p3dof.runtime.report import RunSummary
 
     s = RunSummary(
         solver="closed-form",

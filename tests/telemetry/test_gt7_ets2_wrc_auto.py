@@ -444,7 +444,7 @@ def test_auto_names_the_game_in_the_live_view_and_moves_its_save_target(tmp_path
     game and the source, and "save to profile" writes into the game's table of the rig file."""
     import argparse
 
-    from p3dof.cli.runtime import _on_detect
+    from p3dof.cli.run import _on_detect
     from p3dof.model.rig import Rig, template
     from p3dof.runtime.controls import Controls
     from p3dof.view.hub import ViewHub

@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 import p3dof
 from p3dof.cueing.washout import load_profile, save_profile
 from p3dof.runtime.controls import GAIN_RAMP_PER_S, Controls
-from p3dof.runtime.pipeline import ROW_FIELDS, Pipeline
+from p3dof.runtime.pipeline import Pipeline
+from p3dof.runtime.report import ROW_FIELDS
 from p3dof.telemetry import GameState, ReplaySource, TelemetrySample, open_source
 from p3dof.view.hub import ViewHub
 from p3dof.view.replay import RunReplay, read_motors_csv, write_replay_html
@@ -108,13 +109,13 @@ def test_pause_eases_out_and_resume_eases_in():
     assert 0.05 * full < mid < full  # easing out, not a jump
     _run(pipe, 6.3, 7.2)
     assert _tilt(rec.rows[-1]) == 0.0 and rec.rows[-1][IDX["active"]] == 0.0  # at the park pose
-    assert pipe.counters["watchdog_trips"] == 0  # a pause is not a telemetry loss
+    assert pipe.counters.watchdog_trips == 0  # a pause is not a telemetry loss
     ctl.resume()
     _run(pipe, 7.2, 7.5)
     assert 0 < _tilt(rec.rows[-1]) < full
     _run(pipe, 7.5, 16)  # the cue's filters start again from rest (tilt rate limit 5 deg/s)
     assert _tilt(rec.rows[-1]) == pytest.approx(full, rel=0.02)
-    assert pipe.counters["limit_violations"] == pipe.counters["rate_violations"] == 0
+    assert pipe.counters.limit_violations == pipe.counters.rate_violations == 0
 
 
 def test_estop_stops_commanding_until_reset_and_resume():
@@ -124,7 +125,7 @@ def test_estop_stops_commanding_until_reset_and_resume():
     assert np.all(pipe.sink.bank.velocity == 0)  # the simulated drivers stop dead
     frozen = pipe.commanded.copy()
     _run(pipe, 3, 5)
-    assert np.array_equal(pipe.commanded, frozen) and pipe.counters["estop_ticks"] == 200
+    assert np.array_equal(pipe.commanded, frozen) and pipe.counters.estop_ticks == 200
     ctl.reset_estop()
     _run(pipe, 5, 6)
     assert np.allclose(pipe.commanded, pipe.actual, atol=0.01)  # paused: not driven by the cue
@@ -132,7 +133,7 @@ def test_estop_stops_commanding_until_reset_and_resume():
     ctl.resume()
     _run(pipe, 6, 12)
     assert rec.rows[-1][IDX["active"]] == 1.0
-    assert pipe.counters["limit_violations"] == pipe.counters["rate_violations"] == 0
+    assert pipe.counters.limit_violations == pipe.counters.rate_violations == 0
 
 
 def test_park_goes_home_within_the_limits():
@@ -208,7 +209,7 @@ def test_any_control_sequence_keeps_the_commands_in_limits(actions):
     for k in range(1, len(cmd)):
         ref = act[k - 1] if k in resets else cmd[k - 1]
         assert np.abs(cmd[k] - ref).max() <= step, (k, resets)
-    assert pipe.counters["limit_violations"] == pipe.counters["rate_violations"] == 0
+    assert pipe.counters.limit_violations == pipe.counters.rate_violations == 0
 
 
 # --------------------------------------------------------------------------------- hub

@@ -15,7 +15,8 @@ import pytest
 
 from p3dof.driver.device import DeviceSink
 from p3dof.driver.emulator import Emulator
-from p3dof.runtime.pipeline import ROW_FIELDS, Pipeline
+from p3dof.runtime.pipeline import Pipeline
+from p3dof.runtime.report import ROW_FIELDS
 from p3dof.telemetry import open_source
 from p3dof.view.scene import CHROMIUM_HEADLESS_FLAGS
 from tests.view.test_live_view import _Live
@@ -141,7 +142,7 @@ def test_estop_click_reaches_the_emulated_device_and_freezes_it(browser):
             assert list(emu.device.positions) == frozen  # not a step more
             assert _wait(lambda: "latched" in button.get_attribute("class"), timeout=20)
             assert _wait(lambda: browser.find_element("id", "mode").text == "E-STOP", timeout=20)
-            assert lv.pipe.counters["estop_ticks"] > 0
+            assert lv.pipe.counters.estop_ticks > 0
             # reset from the page: the device is re-armed, the platform stays paused
             for _ in range(3):  # (on a loaded machine the device's answer may time out: a person clicks again)
                 browser.find_element("id", "btn-reset").click()
@@ -183,7 +184,7 @@ def test_intensity_slider_changes_the_commanded_motion(browser):
     rms_live = float(np.sqrt(np.mean(np.square(cmd_live))))
     rms_ref = float(np.sqrt(np.mean(np.square(cmd_ref))))
     assert rms_ref > math.radians(3) and rms_live < 0.25 * rms_ref, (rms_live, rms_ref)
-    assert lv.pipe.counters["limit_violations"] == lv.pipe.counters["rate_violations"] == 0
+    assert lv.pipe.counters.limit_violations == lv.pipe.counters.rate_violations == 0
 
 
 def test_replay_html_plays_offline(browser, tmp_path):
