@@ -15,6 +15,11 @@ from p3dof.exceptions import InvalidInputError, OutputError, P3dofError
 from p3dof.model.kinematics import Platform
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from p3dof.telemetry.fake import FakeUdpSender
+    from p3dof.telemetry.fake_gt7 import FakeGT7Console
+    from p3dof.telemetry.fake_shm import FakeSharedMemoryGame
     from p3dof.telemetry.replay import ReplaySource
     from p3dof.view.server import ViewAddress
 
@@ -283,7 +288,9 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
     return _serve(sender, args.duration, lambda: say(f"sent {sender.sent} packets"))
 
 
-def _serve(fake: Any, duration: float | None, report: Any) -> int:
+def _serve(
+    fake: FakeUdpSender | FakeGT7Console | FakeSharedMemoryGame, duration: float | None, report: Callable[[], None]
+) -> int:
     """Run a fake game until ``duration`` [s] or Ctrl-C / SIGTERM, then stop it and report."""
     fake.start()
     try:

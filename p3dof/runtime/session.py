@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from p3dof.cueing.washout import Profile, load_profile
 from p3dof.model.kinematics import Platform
@@ -31,29 +31,16 @@ from p3dof.outputs import CsvStream
 from p3dof.runtime.controls import Controls
 from p3dof.runtime.pipeline import Observer, Pipeline
 from p3dof.runtime.report import MOTORS_COLUMNS, RunReport
-from p3dof.runtime.sinks import POSE_OUTS, SimulatedMotors, Sink, create_sink, sink_for_url
+from p3dof.runtime.sinks import POSE_OUTS, PoseOutput, SimulatedMotors, Sink, create_sink, sink_for_url
 from p3dof.telemetry import open_source
 from p3dof.telemetry.auto import AutoSource
 from p3dof.telemetry.base import Source
 
-__all__ = ["PoseOutput", "Session", "open_pose_out", "open_sink"]
+__all__ = ["Session", "open_pose_out", "open_sink"]
 
 ProfileChoice = Profile | str | Path | dict[str, Any] | None
 """A cueing profile, or what :func:`p3dof.cueing.washout.load_profile` reads one from; ``None``:
 the rig's profile for the source."""
-
-
-class PoseOutput(Protocol):
-    """The pose output observer (:data:`p3dof.runtime.sinks.POSE_OUTS`): called every tick like any
-    :data:`~p3dof.runtime.pipeline.Observer`, with a status for the live view and a closing line."""
-
-    def __call__(self, pipe: Any, row: tuple[float, ...]) -> None: ...
-
-    def status(self) -> dict[str, Any]: ...
-
-    def describe(self) -> str: ...
-
-    def close(self) -> None: ...
 
 
 def open_sink(url: str | None, rig: Rig, *, grace: float | None = None) -> Sink:

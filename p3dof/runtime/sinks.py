@@ -22,7 +22,7 @@ import abc
 import csv
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Protocol
 
 import numpy as np
 
@@ -30,7 +30,17 @@ from p3dof.model.limits import MotorLimits
 from p3dof.registry import Entry, Registry
 from p3dof.runtime.motor import StepperBank, StepperSettings
 
-__all__ = ["POSE_OUTS", "SINKS", "CsvSink", "SimulatedMotors", "Sink", "create_sink", "sink_for_url", "url_scheme"]
+__all__ = [
+    "POSE_OUTS",
+    "SINKS",
+    "CsvSink",
+    "PoseOutput",
+    "SimulatedMotors",
+    "Sink",
+    "create_sink",
+    "sink_for_url",
+    "url_scheme",
+]
 
 
 class Sink(abc.ABC):
@@ -174,7 +184,22 @@ SINKS.add(
     schemes=("udp-string",),
 )
 
-POSE_OUTS: Registry[Callable[..., Any]] = Registry("pose output")
+
+class PoseOutput(Protocol):
+    """A pose output (:data:`POSE_OUTS`): called after every tick like any
+    :data:`p3dof.runtime.pipeline.Observer` (with the pipeline and the tick's row), with a status for
+    the live view and a closing line for people."""
+
+    def __call__(self, pipe: Any, row: tuple[float, ...]) -> None: ...
+
+    def status(self) -> dict[str, Any]: ...
+
+    def describe(self) -> str: ...
+
+    def close(self) -> None: ...
+
+
+POSE_OUTS: Registry[Callable[..., PoseOutput]] = Registry("pose output")
 """Where the achieved plate pose goes every tick (``--pose-out``): one factory
 ``(url, platform, cor) -> observer`` that picks by the URL's scheme (``oxrmc://``, ``udp://``)."""
 POSE_OUTS.add(
