@@ -62,7 +62,7 @@ def cmd_batch(args: argparse.Namespace, kind: str, recordings: list[tuple[str, s
     JSON), ``--out DIR``: ``KIND-batch.csv``, ``KIND-summary.csv``, ``KIND-batch.json``. Exit 5 when no
     recording could be run; ``assess``: 3 when one left a limit (as a single run)."""
     from p3dof.cli._common import parallel_kwargs
-    from p3dof.cueing.washout import load_profile
+    from p3dof.cueing import load_profile
     from p3dof.outputs import check_output_dir
     from p3dof.studies.batch import BatchSpec, run_batch
 

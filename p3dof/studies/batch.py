@@ -149,21 +149,10 @@ def recording_motion(url: str, profile: Any, duration: float | None = None) -> C
     """``rig -> (t, crank angles, active)`` of the recording at ``url`` run on that rig's stepper
     model: the motion the fix search (:func:`p3dof.sizing.torque.search_fix`) re-runs for each
     candidate rig."""
-    from p3dof.model.kinematics import Platform
-    from p3dof.runtime.pipeline import Pipeline
-    from p3dof.runtime.sinks import SimulatedMotors
-    from p3dof.telemetry import open_source
+    from p3dof.runtime.session import Session
 
     def run(rig: Any) -> Any:
-        pipe = Pipeline(
-            open_source(url),
-            SimulatedMotors.for_rig(rig),
-            profile=profile,
-            platform=Platform(rig.geometry),
-            limits=rig.limits,
-            park=rig.park,
-        )
-        rep = pipe.run_offline(duration=duration, progress=False)
+        rep = Session.from_rig(rig, url, profile=profile, solver="closed-form").run(duration, offline=True)
         return rep.t, rep.actual, rep.active
 
     return run
