@@ -30,7 +30,7 @@ from p3dof.runtime.pipeline import RunSummary
 
 def view_address(text: str) -> Any:
     """argparse type of ``--view``: ``PORT`` or ``HOST:PORT``."""
-    from p3dof.view.server import parse_view_address
+    from p3dof.view.policy import parse_view_address
 
     try:
         return parse_view_address(text)

@@ -6,9 +6,12 @@
   tick rows, read by the server at its own rate);
 * :mod:`p3dof.view.scene3d` — the rig's URDF visuals for meshcat, posed from the motor angles;
 * :mod:`p3dof.view.server` — the aiohttp server: the page, ``/api/status``, the ``/api/stream``
-  WebSocket and the control endpoints (``docs/view-api.md``);
-* :mod:`p3dof.view.explorer` and :mod:`p3dof.view.jupyter` — the rig explorer of
-  ``notebooks/rig_explorer.ipynb``: its logic, and the ipywidgets that show it (``docs/notebooks.md``).
+  WebSocket and the control endpoints (``docs/view-api.md``); :mod:`p3dof.view.policy` — who it
+  answers (address, Host, Origin, token, bodies); :mod:`p3dof.view.api` — what each route answers;
+  :mod:`p3dof.view.assets` — the page's files (the package's ``static/``, meshcat's viewer script);
+* :mod:`p3dof.view.explorer`, :mod:`p3dof.view.explorer_pages` and :mod:`p3dof.view.jupyter` — the
+  rig explorer of ``notebooks/rig_explorer.ipynb``: its model, its figures and viewer page, and the
+  ipywidgets that show them (``docs/notebooks.md``).
 """
 
 from p3dof.runtime.controls import GAIN_RANGES, Controls, Gains

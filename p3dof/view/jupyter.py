@@ -8,8 +8,9 @@ with the target as a transparent ghost plate, with the motor and knee angles, th
 and, for an unreachable pose, which leg fails and why. Each update says how long it took.
 :class:`MotionExplorer` runs a recording through the pipeline with a profile and a master gain.
 
-All the computing is in :mod:`p3dof.view.explorer`; this module only wires widgets to it. The
-widgets work without a browser (a kernel can set a slider and read the numbers back: the tests do).
+All the computing is in :mod:`p3dof.view.explorer`, the drawing in :mod:`p3dof.view.explorer_pages`;
+this module only wires widgets to them. The widgets work without a browser (a kernel can set a
+slider and read the numbers back: the tests do).
 """
 
 from __future__ import annotations
@@ -25,18 +26,8 @@ from p3dof.exceptions import GeometryError, InvalidInputError, P3dofError
 from p3dof.model.geometry import TABLE_I, PlatformGeometry
 from p3dof.model.kinematics import Platform
 from p3dof.model.values import IKSolution, Target
-from p3dof.view.explorer import (
-    MotionResult,
-    WorkspacePanel,
-    WorkspaceSummary,
-    motion_figure,
-    png,
-    pose_report,
-    run_motion,
-    scene_message,
-    viewer_html,
-    workspace_summary,
-)
+from p3dof.view.explorer import MotionResult, WorkspaceSummary, pose_report, run_motion, workspace_summary
+from p3dof.view.explorer_pages import WorkspacePanel, motion_figure, png, scene_message, viewer_html
 from p3dof.view.scene3d import RigScene
 
 __all__ = ["GEOMETRY_SLIDERS", "POSE_SLIDERS", "MotionExplorer", "RigExplorer"]
@@ -211,7 +202,7 @@ class RigExplorer:
 
     # ------------------------------------------------------------------------------ update
     def _channel_html(self, message: dict[str, Any], suffix: str) -> str:
-        from p3dof.view.explorer import channel_html
+        from p3dof.view.explorer_pages import channel_html
 
         return channel_html(self.channel_id + suffix, message)
 

@@ -228,7 +228,7 @@ class RunReplay:
         self, path: str | Path, platform: Platform | None = None, speed: float = 1.0, loop: bool = True
     ) -> None:
         if not (isinstance(speed, (int, float)) and math.isfinite(speed) and 0.01 <= speed <= 100):
-            raise InvalidInputError("--speed", speed, "must be in [0.01, 100]")
+            raise InvalidInputError("speed", speed, "must be in [0.01, 100]")
         self.cols = read_motors_csv(path)
         self.path = Path(path)
         self.run_info = read_run_json(path)
@@ -418,7 +418,7 @@ def write_replay_html(
     import umsgpack
     from scipy.spatial.transform import Rotation
 
-    from p3dof.view.server import _meshcat_js
+    from p3dof.view.assets import meshcat_js
 
     t = np.asarray(t, float)
     actual = np.asarray(actual, float)
@@ -457,13 +457,13 @@ def write_replay_html(
     }
     cmds = [*scene.setup_commands(), umsgpack.packb(anim)]
     b64 = [base64.b64encode(c).decode() for c in cmds]
-    js = _meshcat_js().read_text()
+    js = meshcat_js().read_text()
     duration = float(t[-1] - t[0])
     import json
 
-    from p3dof.view.server import _static_dir
+    from p3dof.view.assets import static_dir
 
-    vendor = _static_dir() / "vendor"
+    vendor = static_dir() / "vendor"
     deg = 180.0 / math.pi
     series = {  # the plots' data at the animation's frames (session time, mm, deg)
         "t": [round(float(t[i] - t[0]), 4) for i in idx],

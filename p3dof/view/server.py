@@ -12,164 +12,45 @@ Routes (documented for scripts in ``docs/view-api.md``):
   e-stop), ``/api/gains`` (JSON ``{"master": .., "heave": .., "tilt": .., "rotation": ..}``),
   ``/api/profile`` (writes the cueing profile with the live gains folded in).
 
-Security policy (``docs/view-api.md`` states it for users, with the attacks it stops):
-
-* **Host.** Every request, the page included, must name this server in its ``Host`` header: a
-  loopback name or address (``localhost``, ``127.0.0.1``, ``[::1]``), the bound address, an IP
-  literal when bound to a wildcard address (``0.0.0.0``/``::``: a LAN client types the rig's IP),
-  or a name given with ``allowed_hosts`` (``--view-host NAME``). Anything else gets **421** and
-  nothing else. This stops DNS rebinding: a page from ``evil.example`` whose name an attacker
-  re-points at 127.0.0.1 is same-origin with itself, so the browser lets it talk to this port, but
-  its requests still say ``Host: evil.example``.
-* **Origin.** A browser's state-changing request (every POST) and the WebSocket upgrade must come
-  from this server's own page: an ``Origin`` header, when sent, must be ``http(s)://`` plus the
-  request's own (allowed) ``Host``; ``Origin: null`` is refused. Clients that send no ``Origin``
-  (curl, scripts) are not browsers and pass to the next rule. Refusals are **403**.
-* **Token.** Bound on a non-loopback address, a token is required (generated unless given) for
-  every control request and, from clients that are not on loopback, for the status, the stream and
-  the page too; compared in constant time (``hmac.compare_digest``). The e-stop is the exception:
-  from a loopback client it works without the token (safety beats access control there).
-* **Bodies.** A POST must be JSON (``Content-Type: application/json``), at most
-  :data:`MAX_BODY_BYTES`, nested at most :data:`MAX_JSON_DEPTH` deep; anything else is a **400**
-  (413 for size), never a server error.
+Who may ask what (the Host, Origin, token and body rules) is :mod:`p3dof.view.policy`; what each
+route answers is :mod:`p3dof.view.api`. This module owns the state: the status snapshot, the frames,
+the browsers' streams, the thread and its event loop.
 """
 
 from __future__ import annotations
 
 import asyncio
-import hmac
-import ipaddress
-import json
 import logging
 import math
-import secrets
 import threading
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from p3dof.exceptions import InvalidInputError, P3dofError
+from p3dof.exceptions import P3dofError
+from p3dof.model.kinematics import Platform
 from p3dof.model.values import Target
 from p3dof.runtime.controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
 from p3dof.runtime.pipeline import ROW_FIELDS
+from p3dof.view.api import clean, dumps
+from p3dof.view.assets import static_dir
 from p3dof.view.hub import ViewHub
+from p3dof.view.policy import MAX_BODY_BYTES, AccessPolicy, ViewAddress
+
+if TYPE_CHECKING:
+    from aiohttp import web
 
 log = logging.getLogger("p3dof.view")
-
-MAX_BODY_BYTES = 16 * 1024
-"""The largest control request body [bytes] (a gains object is under 100)."""
-
-MAX_JSON_DEPTH = 8
-"""The deepest nesting of a control request body (``{"master": 1.2}`` is 1)."""
 
 STATUS_PERIOD_S = 0.2
 """How often the status snapshot is rebuilt and sent with a frame [s] (``/api/status`` serves it)."""
 
-__all__ = ["ViewAddress", "ViewServer", "parse_view_address"]
+__all__ = ["ViewServer"]
 
 _FIELDS_INDEX: dict[str, int] = {name: i for i, name in enumerate(ROW_FIELDS)}
-
-
-@dataclass(frozen=True)
-class ViewAddress:
-    """Where the view listens: ``host`` (default 127.0.0.1) and ``port`` (0: any free one)."""
-
-    host: str
-    port: int
-
-    @property
-    def loopback(self) -> bool:
-        return _is_loopback(self.host)
-
-
-def parse_view_address(text: str) -> ViewAddress:
-    """``"PORT"``, ``"HOST:PORT"`` or ``"[IPv6]:PORT"`` -> :class:`ViewAddress`.
-
-    Raises:
-        InvalidInputError: Not of that form, or a port outside 0..65535.
-    """
-    s = str(text).strip()
-    host, _, port = s.rpartition(":")
-    host = host.strip("[]") or "127.0.0.1"
-    try:
-        p = int(port)
-    except ValueError:
-        raise InvalidInputError("--view", text, "must be PORT or HOST:PORT (e.g. 8050 or 0.0.0.0:8050)") from None
-    if not 0 <= p <= 65535:
-        raise InvalidInputError("--view", text, "port must be in 0..65535")
-    return ViewAddress(host, p)
-
-
-def _split_host(header: str) -> str:
-    """The host part of a ``Host`` header, lower-case, without port, brackets or a trailing dot."""
-    h = header.strip().lower()
-    if h.startswith("["):
-        h = h[1 : h.find("]")] if "]" in h else h[1:]
-    elif h.count(":") == 1:
-        h = h.split(":", 1)[0]
-    return h.rstrip(".")
-
-
-def _ip(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
-    try:
-        return ipaddress.ip_address(text.split("%")[0])
-    except ValueError:
-        return None
-
-
-def json_depth(text: str) -> int:
-    """The deepest nesting of ``[``/``{`` in JSON text (strings skipped), without parsing it: a
-    body nested a million deep is measured, never recursed into."""
-    depth = deepest = 0
-    in_str = esc = False
-    for ch in text:
-        if in_str:
-            if esc:
-                esc = False
-            elif ch == "\\":
-                esc = True
-            elif ch == '"':
-                in_str = False
-        elif ch == '"':
-            in_str = True
-        elif ch in "[{":
-            depth += 1
-            deepest = max(deepest, depth)
-        elif ch in "]}":
-            depth -= 1
-    return deepest
-
-
-def _is_loopback(host: str | None) -> bool:
-    if host in (None, ""):
-        return False
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.split("%")[0]).is_loopback
-    except ValueError:
-        return False
-
-
-def _static_dir() -> Path:
-    return Path(str(resources.files("p3dof.view") / "static"))
-
-
-def _meshcat_js() -> Path:
-    """meshcat's viewer script, shipped in the installed ``meshcat`` package (found without
-    importing it: its import pulls in ZMQ and tornado)."""
-    import importlib.util
-
-    spec = importlib.util.find_spec("meshcat")
-    if spec is None or spec.origin is None:
-        raise P3dofError("the 3-D view needs the meshcat package: pip install meshcat")
-    return Path(spec.origin).resolve().parent / "viewer" / "dist" / "main.min.js"
 
 
 class ViewServer:
@@ -199,35 +80,22 @@ class ViewServer:
         *,
         token: str | None = None,
         allowed_hosts: tuple[str, ...] | list[str] = (),
-        platform: Any = None,
+        platform: Platform | None = None,
         profile_path: str | Path | None = None,
         profile_table: tuple[str, ...] = (),
-        info: dict[str, Any] | None = None,
+        info: dict[str, object] | None = None,
         fps: float = 30.0,
     ) -> None:
-        from p3dof.model.kinematics import Platform
         from p3dof.model.workspace import WorkspaceLimiter
         from p3dof.view.scene3d import RigScene
 
         self.hub = hub
         self.controls = controls
         self.address = address or ViewAddress("127.0.0.1", 0)
-        if token is None and not self.address.loopback:
-            token = secrets.token_urlsafe(18)
-        if token is not None and not (8 <= len(token) <= 256):
-            raise InvalidInputError("view token", "...", "must be 8 to 256 characters")
-        self.token = token
-        names = set()
-        for name in allowed_hosts:
-            n = _split_host(str(name))
-            if not n or any(c in n for c in "/ @?#"):
-                raise InvalidInputError("view host", name, "must be a host name or address (e.g. myrig.local)")
-            names.add(n)
-        bound = _split_host(self.address.host)
-        self._bound_ip = _ip(bound)
-        if self._bound_ip is None:
-            names.add(bound)  # bound by name (e.g. myrig.local:8050): that name is ours
-        self.allowed_hosts = frozenset(names | {"localhost"})
+        self.policy = AccessPolicy(self.address, token, allowed_hosts)
+        """The Host, Origin and token rules (:class:`~p3dof.view.policy.AccessPolicy`)."""
+        self.token = self.policy.token
+        self.allowed_hosts = self.policy.allowed_hosts
         self.platform = platform or Platform()
         self.profile_path = Path(profile_path) if profile_path else Path.cwd() / "p3dof-profile.toml"
         self.profile_table = tuple(profile_table)
@@ -236,14 +104,15 @@ class ViewServer:
         self.scene = RigScene(self.platform)
         self._limiter = WorkspaceLimiter(self.platform)
         self._axis_range = self._axis_ranges()
-        self._clients: set[Any] = set()
+        self.clients: set[web.WebSocketResponse] = set()
+        """The browsers' open streams."""
         self._lat: deque[float] = deque(maxlen=2000)
         self._last_row: tuple[float, ...] | None = None
-        self._status: dict[str, Any] = {}
+        self._status: dict[str, object] = {}
         self._status_t = -math.inf
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._runner: Any = None
+        self._runner: web.AppRunner | None = None
         self._stop: asyncio.Event | None = None
         self._started = threading.Event()
         self._error: BaseException | None = None
@@ -251,9 +120,8 @@ class ViewServer:
         self.port = 0
         self.frames_sent = 0
         self.frame_errors = 0
-        self.finished: dict[str, Any] | None = None
+        self.finished: dict[str, object] | None = None
         """Set by :meth:`finish`: why the run ended, its summary and files (the page shows them)."""
-        self._finish_sent: set[Any] = set()
         self.scene_setup = self.scene.setup_commands()
 
     # ------------------------------------------------------------------ derived figures
@@ -269,7 +137,7 @@ class ViewServer:
             out[dof] = (rng[0], rng[1])
         return out
 
-    def _usage(self, raw: tuple[float, float, float], target: tuple[float, float, float]) -> dict[str, Any]:
+    def _usage(self, raw: tuple[float, float, float], target: tuple[float, float, float]) -> dict[str, object]:
         """Workspace usage: per DOF the fraction of the reach along that axis (before and after the
         soft limit; > 1 before it: the overflow the soft limit absorbs) and the fraction of the way
         to the edge along the target's own ray."""
@@ -283,30 +151,38 @@ class ViewServer:
             ray = math.inf
         return {"per_dof": per, "edge_fraction_raw": ray if math.isfinite(ray) else None}
 
-    def status(self) -> dict[str, Any]:
+    def status(self) -> dict[str, object]:
         """The JSON snapshot of ``/api/status`` (refreshed by the frame loop)."""
         return self._status
 
-    def finish(self, reason: str, story: list[str], summary: dict[str, Any], files: list[str]) -> None:
+    def current_status(self) -> dict[str, object]:
+        """:meth:`status`, or one made now before the frame loop's first."""
+        return self._status or self._make_status(self._last_row)
+
+    def refresh_status(self) -> None:
+        """The next frame carries a fresh status snapshot (to every page)."""
+        self._status_t = -math.inf
+
+    def finish(self, reason: str, story: list[str], summary: dict[str, object], files: list[str]) -> None:
         """The run has ended: the page shows "finished" with ``reason``, the ``story`` lines (how it
         went), the ``summary`` (the run's JSON summary) and the ``files`` written; the controls are
         disabled there, and control requests are answered 409 from now on. The server goes on serving
-        the page until :meth:`stop` (``--view-linger``)."""
+        the page until :meth:`stop` (the CLI's linger)."""
         self.finished = {
             "reason": str(reason),
             "story": [str(x) for x in story],
-            "summary": _clean(summary),
+            "summary": clean(summary),
             "files": [str(f) for f in files],
         }
-        self._status_t = -math.inf  # the next frame carries the final status
+        self.refresh_status()  # the next frame carries the final status
 
-    def _make_status(self, row: tuple[float, ...] | None) -> dict[str, Any]:
+    def _make_status(self, row: tuple[float, ...] | None) -> dict[str, object]:
         pipe = self.hub.pipeline
-        st: dict[str, Any] = {"time": time.time(), "info": self.info, "controls": self.controls.as_dict()}
+        st: dict[str, object] = {"time": time.time(), "info": self.info, "controls": self.controls.as_dict()}
         if self.finished is not None:
             st["finished"] = self.finished
         st["view"] = {
-            "clients": len(self._clients),
+            "clients": len(self.clients),
             "frames_sent": self.frames_sent,
             "frame_errors": self.frame_errors,
             "rows_dropped": self.hub.dropped,
@@ -363,14 +239,14 @@ class ViewServer:
         return st
 
     # ------------------------------------------------------------------------ frames
-    def _frame(self) -> dict[str, Any] | None:
+    def _frame(self) -> dict[str, object] | None:
         rows = self.hub.take()
         if rows:
             self._last_row = rows[-1]
             li = _FIELDS_INDEX["latency_s"]
             self._lat.extend(r[li] for r in rows if math.isfinite(r[li]))  # (a replay has none)
         row = self._last_row
-        msg: dict[str, Any] = {"type": "frame"}
+        msg: dict[str, object] = {"type": "frame"}
         if self.finished is not None:
             msg["finished"] = self.finished
         now = time.monotonic()
@@ -401,228 +277,50 @@ class ViewServer:
             t0 = time.monotonic()
             try:
                 msg = self._frame()
-                text = _dumps(msg)
+                text = dumps(msg)
             except Exception as e:  # never let a bad frame end the view: count it, say it once
                 self.frame_errors += 1
                 if self.frame_errors == 1:
                     log.warning("view: a frame could not be built (%s: %s); counting further ones", type(e).__name__, e)
                 text = None
-            if text is not None and self._clients:
-                for ws in list(self._clients):
+            if text is not None and self.clients:
+                for ws in list(self.clients):
                     try:
                         await ws.send_str(text)
                     except Exception:
-                        self._clients.discard(ws)
+                        self.clients.discard(ws)
                 self.frames_sent += 1
             await asyncio.sleep(max(0.0, period - (time.monotonic() - t0)))
 
-    # --------------------------------------------------------------------------- auth
-    def _token_ok(self, request: Any) -> bool:
-        if self.token is None:
-            return True
-        got = request.headers.get("X-P3dof-Token") or request.query.get("token") or ""
-        auth = request.headers.get("Authorization", "")
-        if not got and auth.startswith("Bearer "):
-            got = auth[7:]
-        return hmac.compare_digest(got.encode(), self.token.encode())
+    # ------------------------------------------------------------------------ routes
+    def _app(self) -> web.Application:
+        """The routes (module docstring), each answered by :class:`~p3dof.view.api.ViewApi`."""
+        from aiohttp import web
 
-    def _client_loopback(self, request: Any) -> bool:
-        return _is_loopback(request.remote)
+        from p3dof.view.api import ViewApi
 
-    def host_allowed(self, header: str | None) -> bool:
-        """Is ``header`` (a ``Host`` header) a name this server answers to (module docstring)?"""
-        if header is None:
-            return True  # HTTP/1.0 without Host: not a browser (browsers always send it)
-        name = _split_host(header)
-        if name in self.allowed_hosts:
-            return True
-        ip = _ip(name)
-        if ip is None:
-            return False  # a name we were not told about: DNS rebinding looks exactly like this
-        if ip.is_loopback:
-            return True
-        bound = self._bound_ip
-        if bound is not None and bound.is_unspecified:
-            return True  # 0.0.0.0 / :: : any of this machine's addresses, typed as a literal
-        return bound is not None and ip == bound
-
-    def _origin_ok(self, request: Any) -> bool:
-        origin = request.headers.get("Origin")
-        if origin is None:
-            return True
-        o = str(origin).strip()
-        scheme, sep, rest = o.partition("://")
-        if not sep or scheme.lower() not in ("http", "https"):
-            return False  # "null" (a sandboxed or file:// page), or garbage
-        host = request.headers.get("Host")
-        return host is not None and rest.rstrip("/").lower() == host.strip().lower() and self.host_allowed(host)
-
-    # ------------------------------------------------------------------------ handlers
-    def _app(self) -> Any:
-        from aiohttp import WSMsgType, web
-
-        def forbidden(why: str) -> Any:
-            return web.json_response({"ok": False, "error": why}, status=403)
-
-        @web.middleware
-        async def host_guard(request: Any, handler: Callable[[Any], Awaitable[Any]]) -> Any:
-            host = request.headers.get("Host")
-            if not self.host_allowed(host):
-                names = ", ".join(sorted(self.allowed_hosts | {"127.0.0.1", "[::1]"}))
-                return web.json_response(
-                    {
-                        "ok": False,
-                        "error": f"this server does not answer for host {host!r} (it answers for {names}; "
-                        "a name given to the view as an allowed host is added)",
-                    },
-                    status=421,
-                )
-            return await handler(request)
-
-        def read_guard(handler: Callable[[Any], Awaitable[Any]]) -> Callable[[Any], Awaitable[Any]]:
-            async def wrapped(request: Any) -> Any:
-                if not self._token_ok(request) and not self._client_loopback(request):
-                    return forbidden("token required (give ?token=... or the X-P3dof-Token header)")
-                return await handler(request)
-
-            return wrapped
-
-        def control(
-            action: Callable[[Any, dict[str, Any]], Any], estop: bool = False
-        ) -> Callable[[Any], Awaitable[Any]]:
-            async def wrapped(request: Any) -> Any:
-                if not self._origin_ok(request):
-                    return forbidden("cross-origin control request refused")
-                if self.finished is not None:
-                    return web.json_response(
-                        {"ok": False, "error": "the run has finished: nothing to control", "finished": True}, status=409
-                    )
-                replay = callable(getattr(self.hub.pipeline, "control", None))
-                if replay and action is not do_replay:
-                    return web.json_response(
-                        {"ok": False, "error": "a replay of a recorded run drives nothing: use /api/replay"}, status=409
-                    )
-                if request.content_type != "application/json":
-                    return web.json_response(
-                        {"ok": False, "error": "control requests must be JSON (Content-Type: application/json)"},
-                        status=415,
-                    )
-                if not self._token_ok(request) and not (estop and self._client_loopback(request)):
-                    return forbidden("token required for control requests")
-                try:
-                    text = await request.text() if request.can_read_body else ""
-                except web.HTTPRequestEntityTooLarge:
-                    return web.json_response(
-                        {"ok": False, "error": f"body larger than {MAX_BODY_BYTES} bytes"}, status=413
-                    )
-                except (ValueError, UnicodeDecodeError):
-                    return web.json_response({"ok": False, "error": "body is not UTF-8 text"}, status=400)
-                if json_depth(text) > MAX_JSON_DEPTH:
-                    return web.json_response(
-                        {"ok": False, "error": f"body nested deeper than {MAX_JSON_DEPTH} levels"}, status=400
-                    )
-                try:
-                    body = json.loads(text) if text.strip() else {}
-                except (ValueError, RecursionError):
-                    return web.json_response({"ok": False, "error": "body is not valid JSON"}, status=400)
-                if not isinstance(body, dict):
-                    return web.json_response({"ok": False, "error": "body must be a JSON object"}, status=400)
-                loop = asyncio.get_running_loop()
-                try:
-                    extra = await loop.run_in_executor(None, action, request, body)
-                except P3dofError as e:
-                    return web.json_response({"ok": False, "error": str(e)}, status=400)
-                out = {"ok": True, "controls": self.controls.as_dict()}
-                if extra:
-                    out.update(extra)
-                return web.json_response(out)
-
-            return wrapped
-
-        async def index(request: Any) -> Any:
-            return web.FileResponse(_static_dir() / "index.html", headers={"Cache-Control": "no-store"})
-
-        async def meshcat_js(request: Any) -> Any:
-            return web.FileResponse(_meshcat_js())
-
-        async def api_status(request: Any) -> Any:
-            return web.json_response(self._status or self._make_status(self._last_row), dumps=_dumps)
-
-        async def api_stream(request: Any) -> Any:
-            if not self._origin_ok(request):  # a browser's WebSocket always says where its page came from
-                return forbidden("cross-origin WebSocket refused: open the view from this server's own page")
-            ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=4096)
-            await ws.prepare(request)
-            await ws.send_str(_dumps({"type": "hello", "fields": list(_FIELDS_INDEX), "info": self._hello()}))
-            for cmd in self.scene_setup:
-                await ws.send_bytes(cmd)
-            await ws.send_str(_dumps({"type": "scene_ready"}))
-            self._clients.add(ws)
-            may_stop = self._token_ok(request) or self._client_loopback(request)
-            try:
-                async for msg in ws:  # the page sends one thing here: an e-stop (the fastest path)
-                    if msg.type == WSMsgType.TEXT and may_stop and _is_estop(msg.data):
-                        loop = asyncio.get_running_loop()
-                        await loop.run_in_executor(None, self.controls.press_estop)
-            finally:
-                self._clients.discard(ws)
-            return ws
-
-        def do_pause(request: Any, body: dict[str, Any]) -> None:
-            self.controls.pause()
-
-        def do_resume(request: Any, body: dict[str, Any]) -> None:
-            self.controls.resume()
-
-        def do_park(request: Any, body: dict[str, Any]) -> None:
-            self.controls.park()
-
-        def do_estop(request: Any, body: dict[str, Any]) -> dict[str, Any]:
-            errors = self.controls.press_estop()
-            return {"hook_errors": errors} if errors else {}
-
-        def do_reset(request: Any, body: dict[str, Any]) -> None:
-            self.controls.reset_estop()
-
-        def do_gains(request: Any, body: dict[str, Any]) -> dict[str, Any]:
-            g = self.controls.set_gains(**body)
-            return {"gains": g.as_dict()}
-
-        def do_replay(request: Any, body: dict[str, Any]) -> dict[str, Any]:
-            pipe = self.hub.pipeline
-            if not callable(getattr(pipe, "control", None)):
-                raise P3dofError("not a replay: nothing to play, pause or seek")
-            unknown = set(body) - {"play", "speed", "seek_s"}
-            if unknown:
-                raise InvalidInputError("replay", sorted(unknown)[0], "unknown; valid: play, speed, seek_s")
-            assert pipe is not None
-            state = pipe.control(**body)
-            self._status_t = -math.inf  # the next frame tells every page
-            return {"replay": state}
-
-        def do_profile(request: Any, body: dict[str, Any]) -> dict[str, Any]:
-            return {"path": str(self.save_profile())}
-
-        app = web.Application(middlewares=[host_guard], client_max_size=MAX_BODY_BYTES)
-        app.router.add_get("/", read_guard(index))
-        app.router.add_get("/static/meshcat/main.min.js", read_guard(meshcat_js))
-        app.router.add_static("/static/", _static_dir(), show_index=False)
-        app.router.add_get("/api/status", read_guard(api_status))
-        app.router.add_get("/api/stream", read_guard(api_stream))
-        for name, fn in (
-            ("pause", do_pause),
-            ("resume", do_resume),
-            ("park", do_park),
-            ("reset", do_reset),
-            ("gains", do_gains),
-            ("profile", do_profile),
-            ("replay", do_replay),
+        api = ViewApi(self)
+        app = web.Application(middlewares=[api.host_guard()], client_max_size=MAX_BODY_BYTES)
+        app.router.add_get("/", api.read(api.index))
+        app.router.add_get("/static/meshcat/main.min.js", api.read(api.meshcat_js))
+        app.router.add_static("/static/", static_dir(), show_index=False)
+        app.router.add_get("/api/status", api.read(api.status))
+        app.router.add_get("/api/stream", api.read(api.stream))
+        for name, action in (
+            ("pause", api.pause),
+            ("resume", api.resume),
+            ("park", api.park),
+            ("reset", api.reset),
+            ("gains", api.gains),
+            ("profile", api.profile),
         ):
-            app.router.add_post(f"/api/{name}", control(fn))
-        app.router.add_post("/api/estop", control(do_estop, estop=True))
+            app.router.add_post(f"/api/{name}", api.control(action))
+        app.router.add_post("/api/replay", api.control(api.replay, replay=True))
+        app.router.add_post("/api/estop", api.control(api.estop, estop=True))
         return app
 
-    def _hello(self) -> dict[str, Any]:
+    def hello(self) -> dict[str, object]:
+        """The facts the ``hello`` message gives a new page (info, limits, gain ranges, reach)."""
         pipe = self.hub.pipeline
         lim = pipe.limits if pipe is not None else None
         return {
@@ -697,7 +395,7 @@ class ViewServer:
         self._started.set()
         await self._stop.wait()
         frames.cancel()
-        for ws in list(self._clients):
+        for ws in list(self.clients):
             await ws.close()
         await runner.cleanup()
 
@@ -710,37 +408,6 @@ class ViewServer:
             self._thread.join(timeout=5.0)
 
 
-def _is_estop(text: str) -> bool:
-    try:
-        m = json.loads(text)
-    except ValueError:
-        return False
-    return isinstance(m, dict) and m.get("type") == "estop"
-
-
 def _axis_frac(v: float, lo: float, hi: float) -> float:
     """Signed share of the reach along one axis (``lo`` < 0 < ``hi``)."""
     return v / hi if v >= 0 else -v / lo if lo < 0 else math.inf
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
-
-
-def _clean(o: Any) -> Any:
-    """JSON-safe: non-finite floats become null (browsers cannot parse NaN)."""
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    return o
-
-
-def _dumps(o: Any) -> str:
-    return json.dumps(_clean(o), default=_json_default, allow_nan=False)

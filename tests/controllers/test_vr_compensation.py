@@ -400,8 +400,9 @@ def test_the_live_view_shows_the_pose_being_written(tmp_path):
 
     from p3dof.runtime.controls import Controls
     from p3dof.view.hub import ViewHub
+    from p3dof.view.policy import parse_view_address
     from p3dof.view.scene import CHROMIUM_HEADLESS_FLAGS
-    from p3dof.view.server import ViewServer, parse_view_address
+    from p3dof.view.server import ViewServer
 
     out = OxrmcPoseOut(f"oxrmc://flypt?dir={tmp_path}")
     controls, hub = Controls(), ViewHub()

@@ -448,7 +448,8 @@ def test_auto_names_the_game_in_the_live_view_and_moves_its_save_target(tmp_path
     from p3dof.model.rig import Rig, template
     from p3dof.runtime.controls import Controls
     from p3dof.view.hub import ViewHub
-    from p3dof.view.server import ViewServer, parse_view_address
+    from p3dof.view.policy import parse_view_address
+    from p3dof.view.server import ViewServer
 
     rig_path = tmp_path / "rig.toml"
     rig_path.write_text(template() + "\n[cueing.sources.forza.tilt]\ngain_pitch = 0.5\n")

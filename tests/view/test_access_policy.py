@@ -13,7 +13,8 @@ from p3dof.runtime.controls import Controls
 from p3dof.runtime.pipeline import Pipeline
 from p3dof.telemetry import open_source
 from p3dof.view.hub import ViewHub
-from p3dof.view.server import MAX_JSON_DEPTH, ViewServer, json_depth, parse_view_address
+from p3dof.view.policy import MAX_JSON_DEPTH, json_depth, parse_view_address
+from p3dof.view.server import ViewServer
 
 aiohttp = pytest.importorskip("aiohttp")
 
@@ -148,7 +149,7 @@ def test_a_wildcard_bind_answers_to_ip_literals_not_to_names():
 
 @pytest.mark.parametrize("bad", ["", "a/b", "user@host", "x y", "?", "#"])
 def test_view_host_names_are_validated(bad):
-    with pytest.raises(ValueError, match="view host"):
+    with pytest.raises(ValueError, match="view_host"):
         ViewServer(ViewHub(), Controls(), allowed_hosts=[bad])
 
 

@@ -1,5 +1,5 @@
-"""The rig explorer without Jupyter (p3dof.view.explorer, p3dof.view.jupyter's widgets driven from
-Python), and its 3-D viewer page in a real headless Chromium (skipped without it, saying why)."""
+"""The rig explorer without Jupyter (p3dof.view.explorer and explorer_pages, p3dof.view.jupyter's
+widgets driven from Python), and its 3-D viewer page in a real headless Chromium (skipped without it, saying why)."""
 
 import html
 import json
@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 import p3dof
 from p3dof.model import workspace
 from p3dof.view import explorer as E
+from p3dof.view import explorer_pages as P
 
 TABLE_I = p3dof.Platform()
 
@@ -108,7 +109,7 @@ def test_workspace_summary_is_the_workspace_modules_edges():
 
 def test_workspace_panel_marks_the_pose_and_follows_the_geometry():
     ref = E.workspace_summary(TABLE_I, rays=36, tilts=11)
-    panel = E.WorkspacePanel(ref)
+    panel = P.WorkspacePanel(ref)
     with pytest.raises(p3dof.P3dofError, match="before draw"):
         panel.png()
     panel.draw(ref)
@@ -123,13 +124,13 @@ def test_workspace_panel_marks_the_pose_and_follows_the_geometry():
 
 # ------------------------------------------------------------------------------- the viewer
 def test_viewer_page_is_self_contained():
-    msg = E.scene_message(3, [["/meshcat/rig/x", list(np.eye(4).ravel())]], [b"\x81\xa4type\xa3abc"])
+    msg = P.scene_message(3, [["/meshcat/rig/x", list(np.eye(4).ravel())]], [b"\x81\xa4type\xa3abc"])
     assert msg["setup"] == ["gaR0eXBlo2FiYw=="]  # base64 of the msgpack bytes
-    page = E.viewer_html({**msg, "geometry": 0}, "chan-1", height=300)
+    page = P.viewer_html({**msg, "geometry": 0}, "chan-1", height=300)
     doc = html.unescape(page.split('srcdoc="', 1)[1].rsplit('"', 3)[0])
     assert "<script src" not in doc and "<link" not in doc  # nothing fetched: offline
     assert "new MeshCat.Viewer" in doc and '"chan-1"' in doc and "height:300px" in page
-    ch = E.channel_html("chan-1", msg)
+    ch = P.channel_html("chan-1", msg)
     assert 'id="chan-1"' in ch and 'data-seq="3"' in ch
     assert json.loads(html.unescape(ch.split(">", 1)[1].rsplit("<", 1)[0])) == msg
 

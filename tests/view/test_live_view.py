@@ -23,8 +23,9 @@ from p3dof.runtime.controls import GAIN_RAMP_PER_S, Controls
 from p3dof.runtime.pipeline import ROW_FIELDS, Pipeline
 from p3dof.telemetry import GameState, ReplaySource, TelemetrySample, open_source
 from p3dof.view.hub import ViewHub
+from p3dof.view.policy import parse_view_address
 from p3dof.view.replay import RunReplay, read_motors_csv, write_replay_html
-from p3dof.view.server import ViewServer, parse_view_address
+from p3dof.view.server import ViewServer
 from p3dof.view.terminal import TerminalStatus
 
 aiohttp = pytest.importorskip("aiohttp")
