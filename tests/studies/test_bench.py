@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import math
 
-from p3dof.studies.bench import bare_inverse, numpy_inverse, run_bench, write_plots
+from p3dof.studies.bench import run_bench, write_plots
+from p3dof.studies.bench_cases import bare_inverse, numpy_inverse
 
 
 def test_baselines_compute_the_closed_form():
