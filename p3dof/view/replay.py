@@ -16,7 +16,7 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +26,10 @@ from p3dof.model.limits import MotorLimits
 from p3dof.model.values import Target
 from p3dof.view.hub import ViewHub
 from p3dof.view.scene3d import RigScene
+
+if TYPE_CHECKING:
+    from p3dof.model.rig import Rig
+    from p3dof.runtime.pipeline import RunReport
 
 __all__ = [
     "CUE_COLUMNS",
@@ -54,7 +58,9 @@ tick, the telemetry sample in use (car acceleration without gravity [m/s^2], rat
 cue before the soft limit (SI). A replay fills the acceleration and raw-cue panels from it."""
 
 
-def write_run_record(out: str | Path, report: Any, rig: Any, platform: Platform, info: dict[str, Any]) -> list[Path]:
+def write_run_record(
+    out: str | Path, report: RunReport, rig: Rig, platform: Platform, info: dict[str, object]
+) -> list[Path]:
     """What a replay needs beside ``motors.csv``: ``cue.csv`` (:data:`CUE_COLUMNS`), ``run.json`` (the
     geometry the run used, SI, the rig file, source, solver, rate: authoritative even when command-line
     flags overrode the rig file) and ``rig.toml`` (a copy of the rig file, when there was one)."""
@@ -77,14 +83,14 @@ def write_run_record(out: str | Path, report: Any, rig: Any, platform: Platform,
     record = {
         "p3dof_run": 1,
         "geometry_m_rad": {"R": g.R, "r": g.r, "l1": g.l1, "l2": g.l2, "motor_limit": g.motor_limit},
-        "rig_file": str(rig.path) if getattr(rig, "path", None) is not None else None,
-        "rig_name": getattr(rig, "name", ""),
+        "rig_file": str(rig.path) if rig.path is not None else None,
+        "rig_name": rig.name,
         **{k: v for k, v in info.items() if isinstance(v, (str, int, float, bool)) or v is None},
     }
     try:
         (out / "run.json").write_text(json.dumps(record, indent=2) + "\n")
         files.append(out / "run.json")
-        if getattr(rig, "path", None) is not None and Path(rig.path).is_file():
+        if rig.path is not None and Path(rig.path).is_file():
             from p3dof.files import read_text_capped
 
             (out / "rig.toml").write_text(read_text_capped(rig.path))

@@ -23,7 +23,7 @@ from p3dof.engines.base import joint_configuration
 from p3dof.engines.pinocchio import PinocchioModel
 from p3dof.exceptions import P3dofError
 from p3dof.model.kinematics import Platform
-from p3dof.model.values import FKSolution, Pose, Target
+from p3dof.model.values import FKSolution, IKSolution, Pose, Target
 
 __all__ = ["RigScene"]
 
@@ -63,12 +63,12 @@ class RigScene:
         self._cyl = [i for i, o in enumerate(self.gm.geometryObjects) if type(o.geometry).__name__ == "Cylinder"]
 
         self._fk: FKSolution | None = None
-        self._last_key: Any = None
+        self._last_key: tuple[object, ...] | None = None
         self._last_out: list[list[Any]] = []
-        self._ik_prev: Any = None
+        self._ik_prev: IKSolution | None = None
 
     @property
-    def last_pose(self) -> Any:
+    def last_pose(self) -> Pose | None:
         """The plate pose of the last :meth:`transforms` call (a :class:`p3dof.Pose`), or None."""
         return None if self._fk is None else self._fk.pose
 

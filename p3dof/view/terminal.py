@@ -11,7 +11,10 @@ from __future__ import annotations
 import math
 import sys
 import time
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, TextIO
+
+if TYPE_CHECKING:
+    from p3dof.runtime.pipeline import Pipeline
 
 __all__ = ["TerminalStatus"]
 
@@ -35,7 +38,7 @@ class TerminalStatus:
         self.lines = 0
         self._width = 0
 
-    def __call__(self, pipe: Any, row: tuple[float, ...]) -> None:
+    def __call__(self, pipe: Pipeline, row: tuple[float, ...]) -> None:
         self._lat.append(row[-1])
         now = time.monotonic()
         if now < self._next:
@@ -43,7 +46,7 @@ class TerminalStatus:
         self._next = now + self.interval
         self.write(self.line(pipe, row, now))
 
-    def line(self, pipe: Any, row: tuple[float, ...], now: float | None = None) -> str:
+    def line(self, pipe: Pipeline, row: tuple[float, ...], now: float | None = None) -> str:
         now = time.monotonic() if now is None else now
         st = pipe.source.stats
         dt = max(1e-6, now - self._t0)
