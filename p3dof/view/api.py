@@ -19,7 +19,7 @@ import json
 import math
 from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, TypeGuard
 
 import numpy as np
 
@@ -34,7 +34,9 @@ if TYPE_CHECKING:
     from aiohttp import web
     from aiohttp.typedefs import Middleware
 
-__all__ = ["Action", "Handler", "ServedView", "ViewApi", "clean", "dumps"]
+    from p3dof.view.replay import RunReplay
+
+__all__ = ["Action", "Handler", "ServedView", "ViewApi", "clean", "dumps", "is_replay"]
 
 Handler = Callable[["web.Request"], Awaitable["web.StreamResponse"]]
 """An aiohttp request handler."""
@@ -62,9 +64,11 @@ class ServedView(Protocol):
     def save_profile(self) -> Path: ...
 
 
-def _is_replay(pipe: object) -> bool:
+def is_replay(pipe: object) -> TypeGuard[RunReplay]:
     """A recorded run (:class:`p3dof.view.replay.RunReplay`) in place of a pipeline."""
-    return callable(getattr(pipe, "control", None))
+    from p3dof.view.replay import RunReplay
+
+    return isinstance(pipe, RunReplay)
 
 
 class ViewApi:
@@ -118,7 +122,7 @@ class ViewApi:
                 return self._error("cross-origin control request refused", 403)
             if view.finished is not None:
                 return self._error("the run has finished: nothing to control", 409, finished=True)
-            if _is_replay(view.hub.pipeline) and not replay:
+            if is_replay(view.hub.pipeline) and not replay:
                 return self._error("a replay of a recorded run drives nothing: use /api/replay", 409)
             if request.content_type != "application/json":
                 return self._error("control requests must be JSON (Content-Type: application/json)", 415)
@@ -203,7 +207,7 @@ class ViewApi:
 
     def replay(self, body: dict[str, object]) -> dict[str, object]:
         pipe = self.view.hub.pipeline
-        if not _is_replay(pipe):
+        if not is_replay(pipe):
             raise P3dofError("not a replay: nothing to play, pause or seek")
         unknown = set(body) - {"play", "speed", "seek_s"}
         if unknown:

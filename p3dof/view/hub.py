@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import collections
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.view.replay import RunReplay
 
 __all__ = ["ViewHub"]
 
@@ -23,7 +27,8 @@ class ViewHub:
         maxlen: Rows kept until the server takes them (2 s at 1 kHz by default).
 
     Attributes:
-        pipeline: The pipeline seen last (for its counters and status; read-only from the server).
+        pipeline: The pipeline seen last (for its counters and status; read-only from the server), or
+            the :class:`~p3dof.view.replay.RunReplay` of a recorded run, which looks like one.
         published: Rows published so far.
         status_parts: Name -> a function returning a JSON-ready dict, added to the status snapshot
             under that name (e.g. ``pose_out``: what ``--pose-out`` writes); called off the loop.
@@ -31,7 +36,7 @@ class ViewHub:
 
     def __init__(self, maxlen: int = 2048) -> None:
         self._rows: collections.deque[tuple[float, ...]] = collections.deque(maxlen=maxlen)
-        self.pipeline: Any = None
+        self.pipeline: Pipeline | RunReplay | None = None
         self.published = 0
         self.taken = 0
         self.status_parts: dict[str, Callable[[], dict[str, Any]]] = {}
@@ -46,7 +51,7 @@ class ViewHub:
                 out[name] = {"error": f"{type(e).__name__}: {e}"}
         return out
 
-    def __call__(self, pipeline: Any, row: tuple[float, ...]) -> None:
+    def __call__(self, pipeline: Pipeline | RunReplay, row: tuple[float, ...]) -> None:
         self.pipeline = pipeline
         self._rows.append(row)
         self.published += 1

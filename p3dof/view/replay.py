@@ -15,6 +15,7 @@ import gzip
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -24,7 +25,6 @@ from p3dof.exceptions import InvalidInputError
 from p3dof.model.kinematics import Platform
 from p3dof.model.limits import MotorLimits
 from p3dof.model.values import Target
-from p3dof.view.hub import ViewHub
 from p3dof.view.scene3d import RigScene
 
 if TYPE_CHECKING:
@@ -338,7 +338,7 @@ class RunReplay:
         t = self._rows[max(0, i - 1)][0] if self._cursor else self.t0
         return {"t_s": float(t), "t0_s": self.t0, "t1_s": self.t1, "playing": self.playing, "speed": self.speed}
 
-    def play(self, hub: ViewHub, duration: float | None = None) -> int:
+    def play(self, hub: Callable[[RunReplay, tuple[float, ...]], None], duration: float | None = None) -> int:
         """Feed ``hub`` on the wall clock until the end (or ``duration`` [s] of wall time, or
         :meth:`stop`), following :meth:`control`; returns the rows played."""
         rows = self._rows

@@ -34,8 +34,8 @@ from p3dof.exceptions import P3dofError
 from p3dof.model.kinematics import Platform
 from p3dof.model.values import Target
 from p3dof.runtime.controls import GAIN_RAMP_PER_S, GAIN_RANGES, Controls
-from p3dof.runtime.pipeline import ROW_FIELDS
-from p3dof.view.api import clean, dumps
+from p3dof.runtime.pipeline import ROW_FIELDS, Pipeline
+from p3dof.view.api import clean, dumps, is_replay
 from p3dof.view.assets import static_dir
 from p3dof.view.hub import ViewHub
 from p3dof.view.policy import MAX_BODY_BYTES, AccessPolicy, ViewAddress
@@ -234,7 +234,7 @@ class ViewServer:
         st["solver"] = pipe.solver_name
         st["rate_hz"] = pipe.rate
         st.update(self.hub.extra_status())
-        if callable(getattr(pipe, "control", None)) and callable(getattr(pipe, "state", None)):
+        if is_replay(pipe):
             st["replay"] = pipe.state()  # a recorded run: where it is, playing, speed
         return st
 
@@ -339,7 +339,7 @@ class ViewServer:
         from p3dof.cueing.washout import save_profile
 
         pipe = self.hub.pipeline
-        if pipe is None or getattr(pipe, "profile", None) is None:
+        if not isinstance(pipe, Pipeline) or pipe.profile is None:
             raise P3dofError("no cueing profile here (nothing is running, or this is a recorded run)")
         g = self.controls.gains
         return save_profile(
