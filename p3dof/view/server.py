@@ -54,7 +54,8 @@ _FIELDS_INDEX: dict[str, int] = {name: i for i, name in enumerate(ROW_FIELDS)}
 
 
 class ViewServer:
-    """The live view of a pipeline (see the module docstring for routes and policy).
+    """The live view of a pipeline (the module docstring lists its routes; :mod:`p3dof.view.policy`
+    says who may ask, :mod:`p3dof.view.api` what each answers).
 
     Args:
         hub: The pipeline's :class:`~p3dof.view.hub.ViewHub` observer.
@@ -70,6 +71,10 @@ class ViewServer:
             ``("cueing", "profile")``.
         info: Static facts shown on the page (source, solver, rate, ...).
         fps: Frames per second sent to the browsers.
+
+    Raises:
+        InvalidInputError: A token not of 8 to 256 characters, or an allowed host that is not a host
+            name or address (:class:`~p3dof.view.policy.AccessPolicy`).
     """
 
     def __init__(
