@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
 def view_address(text: str) -> ViewAddress:
     """argparse type of ``--view``: ``PORT`` or ``HOST:PORT``."""
-    from p3dof.view.server import parse_view_address
+    from p3dof.view.policy import parse_view_address
 
     try:
         return parse_view_address(text)

@@ -15,8 +15,9 @@ import gzip
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,8 +25,11 @@ from p3dof.exceptions import InvalidInputError
 from p3dof.model.kinematics import Platform
 from p3dof.model.limits import MotorLimits
 from p3dof.model.values import Target
-from p3dof.view.hub import ViewHub
 from p3dof.view.scene3d import RigScene
+
+if TYPE_CHECKING:
+    from p3dof.model.rig import Rig
+    from p3dof.runtime.pipeline import RunReport
 
 __all__ = [
     "CUE_COLUMNS",
@@ -54,7 +58,9 @@ tick, the telemetry sample in use (car acceleration without gravity [m/s^2], rat
 cue before the soft limit (SI). A replay fills the acceleration and raw-cue panels from it."""
 
 
-def write_run_record(out: str | Path, report: Any, rig: Any, platform: Platform, info: dict[str, Any]) -> list[Path]:
+def write_run_record(
+    out: str | Path, report: RunReport, rig: Rig, platform: Platform, info: dict[str, object]
+) -> list[Path]:
     """What a replay needs beside ``motors.csv``: ``cue.csv`` (:data:`CUE_COLUMNS`), ``run.json`` (the
     geometry the run used, SI, the rig file, source, solver, rate: authoritative even when command-line
     flags overrode the rig file) and ``rig.toml`` (a copy of the rig file, when there was one)."""
@@ -77,14 +83,14 @@ def write_run_record(out: str | Path, report: Any, rig: Any, platform: Platform,
     record = {
         "p3dof_run": 1,
         "geometry_m_rad": {"R": g.R, "r": g.r, "l1": g.l1, "l2": g.l2, "motor_limit": g.motor_limit},
-        "rig_file": str(rig.path) if getattr(rig, "path", None) is not None else None,
-        "rig_name": getattr(rig, "name", ""),
+        "rig_file": str(rig.path) if rig.path is not None else None,
+        "rig_name": rig.name,
         **{k: v for k, v in info.items() if isinstance(v, (str, int, float, bool)) or v is None},
     }
     try:
         (out / "run.json").write_text(json.dumps(record, indent=2) + "\n")
         files.append(out / "run.json")
-        if getattr(rig, "path", None) is not None and Path(rig.path).is_file():
+        if rig.path is not None and Path(rig.path).is_file():
             from p3dof.files import read_text_capped
 
             (out / "rig.toml").write_text(read_text_capped(rig.path))
@@ -228,7 +234,7 @@ class RunReplay:
         self, path: str | Path, platform: Platform | None = None, speed: float = 1.0, loop: bool = True
     ) -> None:
         if not (isinstance(speed, (int, float)) and math.isfinite(speed) and 0.01 <= speed <= 100):
-            raise InvalidInputError("--speed", speed, "must be in [0.01, 100]")
+            raise InvalidInputError("speed", speed, "must be in [0.01, 100]")
         self.cols = read_motors_csv(path)
         self.path = Path(path)
         self.run_info = read_run_json(path)
@@ -332,7 +338,7 @@ class RunReplay:
         t = self._rows[max(0, i - 1)][0] if self._cursor else self.t0
         return {"t_s": float(t), "t0_s": self.t0, "t1_s": self.t1, "playing": self.playing, "speed": self.speed}
 
-    def play(self, hub: ViewHub, duration: float | None = None) -> int:
+    def play(self, hub: Callable[[RunReplay, tuple[float, ...]], None], duration: float | None = None) -> int:
         """Feed ``hub`` on the wall clock until the end (or ``duration`` [s] of wall time, or
         :meth:`stop`), following :meth:`control`; returns the rows played."""
         rows = self._rows
@@ -418,7 +424,7 @@ def write_replay_html(
     import umsgpack
     from scipy.spatial.transform import Rotation
 
-    from p3dof.view.server import _meshcat_js
+    from p3dof.view.assets import meshcat_js
 
     t = np.asarray(t, float)
     actual = np.asarray(actual, float)
@@ -457,13 +463,13 @@ def write_replay_html(
     }
     cmds = [*scene.setup_commands(), umsgpack.packb(anim)]
     b64 = [base64.b64encode(c).decode() for c in cmds]
-    js = _meshcat_js().read_text()
+    js = meshcat_js().read_text()
     duration = float(t[-1] - t[0])
     import json
 
-    from p3dof.view.server import _static_dir
+    from p3dof.view.assets import static_dir
 
-    vendor = _static_dir() / "vendor"
+    vendor = static_dir() / "vendor"
     deg = 180.0 / math.pi
     series = {  # the plots' data at the animation's frames (session time, mm, deg)
         "t": [round(float(t[i] - t[0]), 4) for i in idx],
