@@ -7,6 +7,8 @@ as attributes, so a program can react without parsing the message.
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 
 class P3dofError(Exception):
     """Root of every p3dof error."""
@@ -175,6 +177,22 @@ class PassiveJointError(SolverError):
 
 class DeviceError(P3dofError):
     """The device refused a command, cannot be opened, or the link failed."""
+
+
+class DeviceRefusedError(DeviceError):
+    """The device answered a command with a refusal (NACK): test ``reason``, not the message.
+
+    Attributes:
+        url: The device's URL.
+        command: The refused command (a :class:`p3dof.driver.protocol.MsgType`).
+        reason: Why (a :class:`p3dof.driver.protocol.Refusal`: ``e.reason is Refusal.UNKNOWN_TYPE``).
+    """
+
+    def __init__(self, url: str, command: IntEnum, reason: IntEnum) -> None:
+        self.url = url
+        self.command = command
+        self.reason = reason
+        super().__init__(f"{url}: device refused {command.name}: {reason.name}")
 
 
 class ProtocolMismatchError(DeviceError):

@@ -31,7 +31,7 @@ from p3dof.exceptions import InvalidInputError, P3dofError
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
-    from p3dof.driver.emulator import Emulator, Faults
+    from p3dof.driver.emulator import Emulator, Faults, Transport
 
     def _term(signum: int, frame: object) -> None:  # `kill` / a supervisor: shut down like Ctrl-C
         raise KeyboardInterrupt
@@ -55,7 +55,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
     rig = rig_from_args(args)
     cfg = Device.from_rig(rig, "rig").cfg if rig.path is not None else None  # the rig's steps and speeds
-    from p3dof.driver.emulator import EmulatedDevice
+    from p3dof.driver.emulated import EmulatedDevice
 
     device = EmulatedDevice(
         log_path=args.log,
@@ -65,7 +65,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         estop_input=args.estop_input,
         **({} if args.max_step_rate is None else {"max_step_rate": args.max_step_rate}),
     )
-    emu = Emulator("pty" if args.pty else "tcp", port=args.tcp or 0, faults=faults, device=device)
+    emu = Emulator(Transport.PTY if args.pty else Transport.TCP, port=args.tcp or 0, faults=faults, device=device)
     tap = None
     if args.status_udp is not None:  # the side channel `p3dof fake-imu` reads the shafts' steps on
         from p3dof.calibration.fakeimu import StatusTap

@@ -96,7 +96,7 @@ def level_session(dev: Any, rig: Any, args: argparse.Namespace, stream: Any = No
                 now = dev.actuators.from_steps(dev.request_status().positions)
                 offs = {n + 1: math.degrees(dev.actuators[n].zero_offset - now[n]) for n in range(3)}
                 save_offsets(rig.path, offs)
-                dev.actuators = dev.actuators.with_offsets([math.radians(offs[n]) for n in (1, 2, 3)])
+                dev.set_zero_offsets([math.radians(offs[n]) for n in (1, 2, 3)])
                 goal = np.zeros(3)  # the levelled pose is the new zero
                 saved = True
                 show(f"offsets saved to {rig.path}: " + ", ".join(f"{v:+.3f}" for v in offs.values()) + " deg")

@@ -56,7 +56,10 @@ class MsgType(IntEnum):
     CONFIG = 0x85
 
 
-class NackReason(IntEnum):
+class Refusal(IntEnum):
+    """Why the device refused a command: the reason byte of a NACK (docs/protocol.md). The host
+    raises :class:`p3dof.exceptions.DeviceRefusedError` with it as ``reason``."""
+
     UNKNOWN_TYPE = 1
     BAD_LENGTH = 2
     OUT_OF_LIMITS = 3
@@ -230,11 +233,11 @@ def decode_ack(payload: bytes) -> tuple[int, int]:
     return int(seq), int(typ)
 
 
-def decode_nack(payload: bytes) -> tuple[int, int, NackReason]:
+def decode_nack(payload: bytes) -> tuple[int, int, Refusal]:
     """NACK payload -> (SEQ, TYPE, reason); :class:`ProtocolError` if malformed or the reason unknown."""
     seq, typ, reason = _unpack(NACK, payload, "NACK")
     try:
-        return int(seq), int(typ), NackReason(reason)
+        return int(seq), int(typ), Refusal(reason)
     except ValueError:
         raise ProtocolError(f"NACK with unknown reason {reason}") from None
 

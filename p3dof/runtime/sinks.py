@@ -132,7 +132,7 @@ class CsvSink(Sink):
 SINKS: Registry[type[Sink]] = Registry("sink")
 SINKS.add("simulated", "p3dof.runtime.sinks:SimulatedMotors", help="stepper model (no hardware)")
 SINKS.add("csv", "p3dof.runtime.sinks:CsvSink", help="commands to a CSV file")
-SINKS.add("device", "p3dof.driver.device:DeviceSink", ("serial",), "p3dof controller over serial/pyserial URL")
+SINKS.add("device", "p3dof.driver.sink:DeviceSink", ("serial",), "p3dof controller over serial/pyserial URL")
 SINKS.add(
     "serial-string",
     "p3dof.controllers.strings:SerialStringSink",

@@ -27,7 +27,8 @@ from p3dof.calibration.imu import ImuReceiver, format_imu_line, parse_imu_line, 
 from p3dof.calibration.measurements import CalibrationError
 from p3dof.cli import main
 from p3dof.driver import Device
-from p3dof.driver.emulator import EmulatedDevice, Emulator
+from p3dof.driver.emulated import EmulatedDevice
+from p3dof.driver.emulator import Emulator
 from p3dof.model.legs import LegGeometry
 from p3dof.model.rig import Rig
 

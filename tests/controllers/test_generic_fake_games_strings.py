@@ -479,8 +479,8 @@ def test_pose_out_sends_the_forward_kinematics_of_the_actual_angles():
 def test_sinks_send_nothing_after_an_estop():
     """The e-stop at the sink's depth: a write racing the press is ignored, not sent and not an
     error; after the reset the sink sends again."""
-    from p3dof.driver.device import DeviceSink
     from p3dof.driver.emulator import Emulator
+    from p3dof.driver.sink import DeviceSink
     from p3dof.runtime.sinks import SimulatedMotors
 
     r = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

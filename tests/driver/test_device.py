@@ -12,7 +12,8 @@ import pytest
 
 from p3dof.driver import Device, DeviceError, ProtocolMismatchError
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import EmulatedDevice, Emulator, Faults
+from p3dof.driver.emulated import EmulatedDevice
+from p3dof.driver.emulator import Emulator, Faults
 from p3dof.model.limits import MotorLimits
 
 pytest.importorskip("serial")
@@ -168,12 +169,12 @@ def test_emulated_device_logic_without_transport():
     d = EmulatedDevice()
     rx = P.Parser()
     out = rx.feed(d.receive(P.encode_setpoint(1, [10, 10, 10])))
-    assert out[0].type == P.MsgType.NACK and P.NACK.unpack(out[0].payload)[2] == P.NackReason.NOT_ENABLED
+    assert out[0].type == P.MsgType.NACK and P.NACK.unpack(out[0].payload)[2] == P.Refusal.NOT_ENABLED
     rx.feed(d.receive(P.encode_frame(P.MsgType.ENABLE, 2)))
     out = rx.feed(d.receive(P.encode_setpoint(3, [9999, 0, 0])))
-    assert P.NACK.unpack(out[0].payload)[2] == P.NackReason.OUT_OF_LIMITS
+    assert P.NACK.unpack(out[0].payload)[2] == P.Refusal.OUT_OF_LIMITS
     out = rx.feed(d.receive(P.encode_frame(0x55, 4)))
-    assert P.NACK.unpack(out[0].payload)[2] == P.NackReason.UNKNOWN_TYPE
+    assert P.NACK.unpack(out[0].payload)[2] == P.Refusal.UNKNOWN_TYPE
     assert d.rejected == 2 and d.lost == 0
 
 

@@ -16,7 +16,8 @@ from hypothesis import strategies as st
 from p3dof.cli import main
 from p3dof.driver import Device, DeviceError
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import EmulatedDevice, Emulator
+from p3dof.driver.emulated import EmulatedDevice
+from p3dof.driver.emulator import Emulator
 from p3dof.model.actuators import Homing
 from p3dof.model.rig import _HOMING_KEYS as _HOMING
 from p3dof.model.rig import Rig, RigError, load_toml, template
@@ -145,7 +146,7 @@ def test_level_then_park_goes_to_the_new_zero(rig_file):
     """Changed offsets (what `device level` / `set-zero` do) are sent again before the park."""
     rig = Rig.load(rig_file)
     with Emulator("tcp") as emu, Device.from_rig(rig, emu.url) as dev:
-        dev.actuators = dev.actuators.with_offsets(np.radians([1.0, 1.0, 1.0]))
+        dev.set_zero_offsets(np.radians([1.0, 1.0, 1.0]))
         assert dev.park(timeout=10)
         assert emu.device.home_config.home == dev.actuators.to_steps(np.zeros(3)) == (-4, -4, -4)
         assert np.abs(_deg(dev)).max() <= math.degrees(dev.step_angle)

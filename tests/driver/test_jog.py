@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from p3dof.cli import main
 from p3dof.driver import Device
-from p3dof.driver.emulator import EmulatedDevice, Emulator
+from p3dof.driver.emulated import EmulatedDevice
+from p3dof.driver.emulator import Emulator
 from p3dof.model.actuators import Actuator, Actuators
 from p3dof.model.rig import Rig
 

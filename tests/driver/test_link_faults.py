@@ -18,7 +18,8 @@ import pytest
 
 from p3dof.driver import Device, DeviceError
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import EmulatedDevice, Emulator, Faults
+from p3dof.driver.emulated import EmulatedDevice
+from p3dof.driver.emulator import Emulator, Faults
 
 pytest.importorskip("serial")
 P3DOF = [sys.executable, "-m", "p3dof"]

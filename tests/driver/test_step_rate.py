@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 from p3dof.driver import Device, DeviceError
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import MAX_STEP_RATE, EmulatedDevice, Emulator
+from p3dof.driver.emulated import MAX_STEP_RATE, EmulatedDevice
+from p3dof.driver.emulator import Emulator
 
 pytest.importorskip("serial")
 
@@ -56,7 +57,7 @@ def test_configure_refuses_a_rate_above_the_maximum():
     dev = EmulatedDevice(max_step_rate=12_000)
     before = dev.config
     (f,) = _frames(dev, P.MsgType.CONFIGURE, 1, P.Config(200, 16, 3000, 12_001, 1_000_000, 500).payload())
-    assert f.type == P.MsgType.NACK and P.decode_nack(f.payload)[2] == P.NackReason.BAD_VALUE
+    assert f.type == P.MsgType.NACK and P.decode_nack(f.payload)[2] == P.Refusal.BAD_VALUE
     assert dev.config == before  # the previous configuration stays
 
 

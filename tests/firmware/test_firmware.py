@@ -15,7 +15,7 @@ import pytest
 
 from p3dof.driver import Device, DeviceError
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import MAX_STEP_RATE
+from p3dof.driver.emulated import MAX_STEP_RATE
 
 ROOT = Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"
@@ -367,8 +367,7 @@ def test_firmware_parks_homes_and_eases_to_the_rigs_crank_zero(build, tmp_path):
     assert home == (-9, 6, -4)
     proc, pty, log = _sim_at(sim, elf, tmp_path)
     try:
-        dev = Device.from_rig(rig, pty, reset_wait=0)
-        dev.cfg = P.Config(*dev.cfg.as_tuple()[:5], 300)  # a short watchdog
+        dev = Device.from_rig(rig, pty, reset_wait=0, watchdog=0.3)  # a short watchdog
         dev.open()
         assert dev.hello.protocol == 3 and dev.home_steps == home
         for _ in range(30):

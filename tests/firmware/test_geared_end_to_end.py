@@ -34,7 +34,7 @@ import numpy as np
 import pytest
 
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import EmulatedDevice
+from p3dof.driver.emulated import EmulatedDevice
 from p3dof.model.rig import Rig
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -19,7 +19,8 @@ import p3dof
 from p3dof.cli import main
 from p3dof.driver import Device, DeviceError
 from p3dof.driver import protocol as P
-from p3dof.driver.emulator import EmulatedDevice, Emulator
+from p3dof.driver.emulated import EmulatedDevice
+from p3dof.driver.emulator import Emulator
 from p3dof.model.actuators import Actuator, Actuators
 from p3dof.model.rig import Rig, RigError, save_offsets, template
 

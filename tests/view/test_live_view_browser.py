@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from p3dof.driver.device import DeviceSink
 from p3dof.driver.emulator import Emulator
+from p3dof.driver.sink import DeviceSink
 from p3dof.runtime.pipeline import ROW_FIELDS, Pipeline
 from p3dof.telemetry import open_source
 from p3dof.view.scene import CHROMIUM_HEADLESS_FLAGS
