@@ -127,7 +127,7 @@ class Device(Link):
             accel = min(m.steps_per_s(m.max_accel) for m in actuators.motors)
         watchdog_ms = base.watchdog_ms
         if watchdog is not None:
-            if not (isinstance(watchdog, (int, float)) and 0.0 <= watchdog <= 65.535):
+            if isinstance(watchdog, bool) or not (isinstance(watchdog, (int, float)) and 0.0 <= watchdog <= 65.535):
                 raise InvalidInputError("watchdog", watchdog, "must be 0 (off) .. 65.535 s")
             watchdog_ms = round(watchdog * 1000)
         self._cfg = P.Config(

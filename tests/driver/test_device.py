@@ -10,10 +10,11 @@ import time
 import numpy as np
 import pytest
 
-from p3dof.driver import Device, DeviceError, ProtocolMismatchError
+from p3dof.driver import Device, DeviceError, DeviceRefusedError, ProtocolMismatchError, Refusal
 from p3dof.driver import protocol as P
 from p3dof.driver.emulated import EmulatedDevice
-from p3dof.driver.emulator import Emulator, Faults
+from p3dof.driver.emulator import Emulator, Faults, Transport
+from p3dof.exceptions import InvalidInputError
 from p3dof.model.limits import MotorLimits
 
 pytest.importorskip("serial")
@@ -241,3 +242,56 @@ def test_request_status_answers_this_request_not_an_earlier_periodic_one():
             assert dev.flush()
             s = dev.request_status()
             assert s is not None and s.accepted == dev.stats.setpoints_sent, k
+
+
+class _OldFirmware(EmulatedDevice):
+    """A device from before CONFIG_REQUEST: it refuses it as an unknown type."""
+
+    def _dispatch(self, f):
+        if f.type == P.MsgType.CONFIG_REQUEST:
+            return self._nack(f, P.Refusal.UNKNOWN_TYPE)
+        return super()._dispatch(f)
+
+
+def test_a_refusal_is_an_error_with_its_reason_and_command(caplog):
+    """A NACK raises DeviceRefusedError: the refused command and the protocol's reason as values;
+    the host recognises firmware without CONFIG_REQUEST by the reason, not by the message."""
+    with Emulator("tcp", device=_OldFirmware()) as emu, Device(emu.url) as dev:
+        assert dev.device_config is None  # nothing to compare with, and it streams all the same
+        assert any("cannot report its configuration" in r.getMessage() for r in caplog.records)
+        with pytest.raises(DeviceRefusedError) as ei:  # a switch above its home
+            dev.command(P.MsgType.SET_HOME, P.SET_HOME.pack(0, 0, 0, 5, -9, -9, *([100] * 12)))
+        e = ei.value
+        assert isinstance(e, DeviceError) and e.url == emu.url
+        assert e.command is P.MsgType.SET_HOME and e.reason is Refusal.BAD_VALUE
+        assert str(e) == f"{emu.url}: device refused SET_HOME: BAD_VALUE"
+        assert dev.move_to(np.radians([2.0, -2.0, 1.0]), timeout=5)
+
+
+def test_configuration_is_given_at_construction():
+    """The watchdog, limits and actuators are constructor arguments; the configuration follows them."""
+    dev = Device("loop://", watchdog=0.3, limits=MotorLimits(math.radians(30), math.pi))
+    assert dev.cfg.watchdog_ms == 300 and dev.cfg.soft_limit_steps == 133  # 30 deg at 1.8 deg / 8
+    assert Device("loop://", watchdog=0).cfg.watchdog_ms == 0 and Device("loop://").cfg.watchdog_ms == 500
+    for bad in (-0.1, 66.0, float("nan"), "1", True):
+        with pytest.raises(InvalidInputError, match="watchdog"):
+            Device("loop://", watchdog=bad)
+    with pytest.raises(AttributeError):
+        dev.cfg = P.Config()
+    with pytest.raises(AttributeError):
+        dev.limits = MotorLimits()
+    dev.set_zero_offsets(np.radians([1.0, -1.0, 0.5]))
+    assert np.allclose(np.degrees([m.zero_offset for m in dev.actuators.motors]), [1.0, -1.0, 0.5])
+    for bad in ([0.0, 0.0], [0.0, float("nan"), 0.0]):
+        with pytest.raises(InvalidInputError, match="zero offsets"):
+            dev.set_zero_offsets(bad)
+
+
+def test_emulator_transport_is_an_enum():
+    with Emulator(Transport.TCP) as emu:
+        assert emu.mode is Transport.TCP and emu.url.startswith("socket://")
+    emu = Emulator("tcp")  # its value does too
+    assert emu.mode is Transport.TCP
+    emu.stop()
+    with pytest.raises(ValueError, match="mode must be 'pty' or 'tcp'"):
+        Emulator("serial")
