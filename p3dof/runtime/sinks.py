@@ -156,7 +156,7 @@ SINKS.add("simulated", "p3dof.runtime.sinks:SimulatedMotors", help="stepper mode
 SINKS.add("csv", "p3dof.runtime.sinks:CsvSink", help="commands to a CSV file")
 SINKS.add(
     "device",
-    "p3dof.driver.device:DeviceSink",
+    "p3dof.driver.sink:DeviceSink",
     ("serial",),
     "p3dof controller over serial/pyserial URL",
     schemes=("socket", "loop", "rfc2217", "spy", "hwgrep", "alt", "cp2110"),

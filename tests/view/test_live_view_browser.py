@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from p3dof.driver.device import DeviceSink
 from p3dof.driver.emulator import Emulator
+from p3dof.driver.sink import DeviceSink
 from p3dof.runtime.pipeline import Pipeline
 from p3dof.runtime.report import ROW_FIELDS
 from p3dof.telemetry import open_source
