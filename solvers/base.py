@@ -28,13 +28,13 @@ import p3dof
 from p3dof.engines.pinocchio import PinocchioModel
 from p3dof.exceptions import InvalidInputError, InvalidOptionError, P3dofError, PassiveJointError, SolverError
 from p3dof.model.description import JOINT_NAMES, KNEE_Q, MOTOR_Q
-from p3dof.model.limits import MOTOR_34HS59, MotorLimits
+from p3dof.model.limits import DEFAULT_RATE, MotorLimits
 from p3dof.model.values import Pose, Target, euler_zyx
 
 __all__ = ["DEFAULT_MAX_RATE", "ActiveLimit", "LimitKind", "PassiveViolation", "Result", "Solver", "coerce_target"]
 
-DEFAULT_MAX_RATE = MOTOR_34HS59.max_velocity
-"""Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.model.limits.MotorSpec`)."""
+DEFAULT_MAX_RATE = DEFAULT_RATE
+"""Default step-rate limit per motor [rad/s] (180 deg/s, see :data:`p3dof.model.limits.DEFAULT_RATE`)."""
 
 
 def coerce_target(target: Any) -> Target:

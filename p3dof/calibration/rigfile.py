@@ -9,7 +9,8 @@ from pathlib import Path
 
 from p3dof.calibration.result import CalibrationResult
 from p3dof.files import read_text_capped
-from p3dof.model.rig import CALIBRATION_KEYS, Rig, RigError
+from p3dof.model.rig import Rig, RigError
+from p3dof.model.rigschema import CALIBRATION_KEYS
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -39,7 +39,7 @@ class Smc3Sink(SerialStringSink):
     name = "smc3"
 
     def __init__(self, url: str, rig: Any = None, **kw: Any) -> None:
-        from p3dof.model.rig import Smc3
+        from p3dof.model.rigschema import Smc3
 
         settings = rig.smc3 if rig is not None else Smc3()
         u = urlparse(url)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from p3dof.driver import protocol as P
+from p3dof.model.actuators import Actuator
 from p3dof.runtime.motor import StepperBank, StepperSettings
 
 FIRMWARE_VERSION = (0, 3, 0)
@@ -165,7 +166,8 @@ class EmulatedDevice:
     def _make_bank(self) -> StepperBank:
         c = self.config
         step = 2 * math.pi / (c.steps_per_rev * c.microsteps)
-        return StepperBank(StepperSettings(c.steps_per_rev, c.microsteps, c.max_speed * step, c.max_accel * step))
+        drive = Actuator(full_steps_per_rev=c.steps_per_rev, microsteps=c.microsteps)
+        return StepperBank(StepperSettings(drive, c.max_speed * step, c.max_accel * step))
 
     @property
     def step_angle(self) -> float:

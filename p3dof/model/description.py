@@ -36,7 +36,8 @@ import numpy as np
 from p3dof.exceptions import DescriptionError
 from p3dof.files import DATA_DIR
 from p3dof.model.geometry import TABLE_I, PlatformGeometry
-from p3dof.model.limits import MOTOR_34HS59, MotorSpec
+from p3dof.model.limits import DEFAULT_RATE
+from p3dof.model.motorlib import MOTOR_34HS59, MotorSpec
 
 __all__ = [
     "BALL_JOINTS",
@@ -253,7 +254,8 @@ def generate_urdf(
 
     Args:
         geometry: Platform geometry (default Table I).
-        motor: Motor figures for the motor joints' ``<limit>``.
+        motor: The motor's datasheet: its holding torque is the motor joints' ``<limit>`` effort, its
+            mass (three motors) part of the base link's; the velocity is :data:`~p3dof.model.limits.DEFAULT_RATE`.
         materials: Densities and payload masses for the inertial values.
         name: Robot name.
         seat_height: Height of the ``seat`` frame above the plate centre [m].
@@ -365,7 +367,7 @@ def generate_urdf(
             xyz=A,
             rpy=(0, 0, az),
             axis=(0, 1, 0),
-            limit={"lower": -lim, "upper": lim, "velocity": motor.max_velocity, "effort": motor.holding_torque},
+            limit={"lower": -lim, "upper": lim, "velocity": DEFAULT_RATE, "effort": motor.holding_torque},
         )
         rod = ET.SubElement(robot, "link", name=f"rod{n}")
         _inertial(rod, rod_mass, (-g.l2 / 2, 0, 0), _box_inertia(rod_mass, g.l2, 2 * rod_radius, 2 * rod_radius))

@@ -18,34 +18,16 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from p3dof.exceptions import InvalidInputError
+from p3dof.model.geometry import PlatformGeometry
 
-__all__ = ["MOTOR_34HS59", "Clamped", "MotorLimits", "MotorSpec"]
-
-
-@dataclass(frozen=True)
-class MotorSpec:
-    """Figures of the drive motor (written into the URDF ``<limit>`` and the default rate limit).
-
-    Attributes:
-        name: Motor model.
-        max_velocity: Max shaft speed [rad/s]. Default pi rad/s (180 deg/s): an UNO driving three
-            step/dir channels manages about 4000 steps/s in total, i.e. ~1333 steps/s per motor,
-            which at 1/8 microstepping (1600 steps/rev) is ~300 deg/s; 180 deg/s leaves margin
-            for acceleration ramps and the 34HS59-5004D's torque drop with speed.
-        holding_torque: Holding torque [N m] (about 12 N m).
-        mass: Motor mass [kg].
-        steps_per_rev: Full steps per revolution (1.8 deg/step).
-    """
-
-    name: str = "34HS59-5004D"
-    max_velocity: float = math.pi
-    holding_torque: float = 12.0
-    mass: float = 5.4
-    steps_per_rev: int = 200
+__all__ = ["DEFAULT_RATE", "Clamped", "MotorLimits"]
 
 
-MOTOR_34HS59 = MotorSpec()
-"""The paper's stepper motor."""
+DEFAULT_RATE = math.pi
+"""The default motor rate limit [rad/s] (180 deg/s): an UNO driving three step/dir channels manages
+about 4000 steps/s in total, i.e. ~1333 steps/s per motor, which at 1/8 microstepping (1600
+steps/rev) is ~300 deg/s; 180 deg/s leaves margin for acceleration ramps and the 34HS59-5004D's
+torque drop with speed (its datasheet is :data:`p3dof.model.motorlib.MOTOR_34HS59`)."""
 
 
 class Clamped(NamedTuple):
@@ -85,7 +67,7 @@ class MotorLimits:
     """
 
     position: float = math.pi / 4
-    rate: float = MOTOR_34HS59.max_velocity
+    rate: float = DEFAULT_RATE
     accel: float | None = None
 
     def __post_init__(self) -> None:
@@ -98,15 +80,11 @@ class MotorLimits:
 
     @classmethod
     def from_geometry(
-        cls,
-        geometry: object,
-        motor: MotorSpec = MOTOR_34HS59,
-        *,
-        rate: float | None = None,
-        accel: float | None = None,
+        cls, geometry: PlatformGeometry, *, rate: float = DEFAULT_RATE, accel: float | None = None
     ) -> MotorLimits:
-        """Limits of a platform: its ``motor_limit`` and the motor's speed (or ``rate`` [rad/s])."""
-        return cls(float(geometry.motor_limit), motor.max_velocity if rate is None else rate, accel)  # type: ignore[attr-defined]
+        """Limits of a platform: its ``motor_limit``, ``rate`` [rad/s] (default :data:`DEFAULT_RATE`)
+        and ``accel`` [rad/s^2] (default none)."""
+        return cls(float(geometry.motor_limit), rate, accel)
 
     def with_(self, **changes: Any) -> MotorLimits:
         """A copy with some limits changed (validated again)."""

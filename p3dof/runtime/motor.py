@@ -10,37 +10,55 @@ otherwise; the shaft position is an integer number of microsteps.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from p3dof.model.actuators import Actuator, Actuators
 
 __all__ = ["StepperBank", "StepperSettings"]
 
 
 @dataclass(frozen=True)
 class StepperSettings:
-    """Figures of the simulated stepper and its driver.
+    """The simulated stepper: a motor's drive train and the motion limits its driver tracks with.
 
     Attributes:
-        full_steps_per_rev: 200 for a 1.8 deg motor.
-        microsteps: Driver microstepping (1, 2, 4, 8, 16, ...).
-        max_speed: [rad/s] (default 1.2 rad/s ~ 69 deg/s: the paper notes its stepper could not
-            fully follow the desired angles).
-        max_accel: [rad/s^2].
-        gear_ratio: Motor turns per crank turn (angles and speeds here are crank angles).
+        actuator: How the motor is mounted: its full steps, microsteps and gear set the step
+            (direction and zero offset do not matter here: the model tracks crank angles).
+        max_speed: [rad/s] of the crank (default 1.2 rad/s ~ 69 deg/s: the paper notes its stepper
+            could not fully follow the desired angles).
+        max_accel: [rad/s^2] of the crank.
+
+    A rig's motor as its rig file mounts and limits it is :meth:`from_actuator`; the three motors
+    of a rig, :meth:`slowest`.
     """
 
-    full_steps_per_rev: int = 200
-    microsteps: int = 8
+    actuator: Actuator = field(default_factory=Actuator)
     max_speed: float = 1.2
     max_accel: float = 10.0
-    gear_ratio: float = 1.0
+
+    @classmethod
+    def from_actuator(cls, actuator: Actuator) -> StepperSettings:
+        """The model of one motor: its drive train and its own speed and acceleration limits."""
+        return cls(actuator, actuator.max_speed, actuator.max_accel)
+
+    @classmethod
+    def slowest(cls, actuators: Actuators) -> StepperSettings:
+        """One model for three motors: motor 1's drive train (its steps, microsteps and gear; steps
+        and microsteps are the same for all three) with the slowest motor's speed and acceleration."""
+        return cls(
+            actuators[0],
+            min(a.max_speed for a in actuators.motors),
+            min(a.max_accel for a in actuators.motors),
+        )
 
     @property
     def step_angle(self) -> float:
         """One microstep as a crank angle [rad] (through the gear)."""
-        return 2.0 * math.pi / (self.full_steps_per_rev * self.microsteps * self.gear_ratio)
+        a = self.actuator
+        return 2.0 * math.pi / (a.full_steps_per_rev * a.microsteps * a.gear_ratio)
 
 
 class StepperBank:

@@ -21,6 +21,7 @@ from typing import IO, Any
 import numpy as np
 
 from p3dof.model.limits import MotorLimits
+from p3dof.model.rig import Rig
 from p3dof.registry import Registry
 from p3dof.runtime.motor import StepperBank, StepperSettings
 
@@ -73,22 +74,12 @@ class SimulatedMotors(Sink):
         self.bank = StepperBank(self.settings)
 
     @classmethod
-    def for_rig(cls, rig: Any) -> SimulatedMotors:
+    def for_rig(cls, rig: Rig) -> SimulatedMotors:
         """The model of a rig read from a file: its slowest motor's speed and acceleration, its
-        steps and gear. The built-in rig (no file) keeps the paper-like model, slower than the
-        command limits (the paper's steppers could not follow fast motion)."""
-        if rig.path is None:
-            return cls()
-        m = rig.actuators[0]
-        return cls(
-            StepperSettings(
-                m.full_steps_per_rev,
-                m.microsteps,
-                min(a.max_speed for a in rig.actuators.motors),
-                min(a.max_accel for a in rig.actuators.motors),
-                m.gear_ratio,
-            )
-        )
+        steps and gear (:meth:`StepperSettings.slowest`). The built-in rig (no file) keeps the
+        paper-like model, slower than the command limits (the paper's steppers could not follow
+        fast motion)."""
+        return cls() if rig.path is None else cls(StepperSettings.slowest(rig.actuators))
 
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray:
         if self.estopped:

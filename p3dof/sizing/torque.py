@@ -6,7 +6,7 @@ each motor's gear (ratio k, efficiency eta when k != 1) the motor shaft must giv
 
     T_shaft = T_crank / (k eta) + J_rotor k alpha_crank       at  n = k omega_crank 60 / (2 pi) rpm
 
-and the :class:`~p3dof.model.actuators.MotorSpec` curve says what it can give at that speed: a
+and the :class:`~p3dof.model.motorlib.MotorSpec` curve says what it can give at that speed: a
 stepper's pull-out torque (exceeding it: **predicted missed steps**), a servo's peak torque
 (exceeding it: **overload**; and its RMS torque over the session against the continuous, rated
 torque). The margin is (available - demand) / available; the verdict per motor: ``OK`` (margin
@@ -36,8 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from p3dof.model.actuators import Actuators, MotorSpec
+from p3dof.model.actuators import Actuators
 from p3dof.model.geometry import PlatformGeometry
+from p3dof.model.motorlib import MotorKind, MotorSpec
 from p3dof.sizing.dynamics import PlatformDynamics
 
 __all__ = [
@@ -155,7 +156,7 @@ class TorqueReport:
             )
         if self.signal_note:
             out.append(f"  position signal: {self.signal_note}")
-        over = "missed steps" if mo.kind == "stepper" else "over curve  "
+        over = "missed steps" if mo.kind is MotorKind.STEPPER else "over curve  "
         out.append(f"  motor   peak     RMS      static   peak speed   margin (when)               {over}    verdict")
         for n, m in enumerate(self.motors, start=1):
             miss = f"{len(m.missed_events)} x, {m.missed_s:.2f} s" if m.missed_events else "none"
@@ -181,7 +182,7 @@ class TorqueReport:
                 "  worst moments: " + "; ".join(f"t={t:.2f} s motor {n} ({mg * 100:+.0f} %)" for t, n, mg in self.worst)
             )
         worst_static = max(m.static_Nm for m in self.motors)
-        if mo.kind == "stepper" and 0 < worst_static < mo.holding_torque:
+        if mo.kind is MotorKind.STEPPER and 0 < worst_static < mo.holding_torque:
             # a hybrid stepper's torque vs rotor lag is ~T_hold sin(pi/2 * lag / full step)
             lag = (360.0 / self.full_steps) * (2 / math.pi) * math.asin(worst_static / mo.holding_torque)
             crank = lag / max(self.gear_ratios)
@@ -370,7 +371,7 @@ def shaft_demand(
 
 def _verdict(margin: float, motor: MotorSpec, rate_ok: bool = True) -> str:
     if margin < 0.0:
-        return "will miss steps" if motor.kind == "stepper" else "overload"
+        return "will miss steps" if motor.kind is MotorKind.STEPPER else "overload"
     if margin < MARGIN_OK:
         return "marginal"
     return "OK" if rate_ok else "too fast for the controller"

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 import p3dof
 from p3dof.cueing.washout import G, MotionCueing, TransferFunction, load_profile
+from p3dof.model.actuators import Actuator
 from p3dof.model.workspace import WorkspaceLimiter
 from p3dof.runtime.motor import StepperBank, StepperSettings
 from p3dof.telemetry import TelemetrySample
@@ -139,7 +140,7 @@ def test_soft_limit_is_identity_inside_and_smooth_at_the_edge():
 
 
 def test_stepper_model_speed_accel_and_steps():
-    st = StepperSettings(microsteps=8, max_speed=2.0, max_accel=20.0)
+    st = StepperSettings(Actuator(microsteps=8), max_speed=2.0, max_accel=20.0)
     bank = StepperBank(st)
     dt = 0.001
     prev = bank.angles.copy()

@@ -18,8 +18,8 @@ from p3dof.driver import Device, DeviceError
 from p3dof.driver import protocol as P
 from p3dof.driver.emulator import EmulatedDevice, Emulator
 from p3dof.model.actuators import Homing
-from p3dof.model.rig import _HOMING_KEYS as _HOMING
 from p3dof.model.rig import Rig, RigError, load_toml, template
+from p3dof.model.rigschema import HOMING_KEYS as _HOMING
 
 OFFSETS = (2.025, -1.35, 0.9)  # the rig: offsets in deg
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from p3dof.model import motorlib
-from p3dof.model.actuators import Actuator, Actuators, MotorSpec
+from p3dof.model.actuators import Actuator, Actuators
+from p3dof.model.motorlib import MotorSpec
 from p3dof.model.rig import Rig, load_toml, template
 from p3dof.sizing.dynamics import PlatformDynamics
 from p3dof.sizing.torque import MARGIN_OK, Fix, assess_run, assess_torque, position_signal

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import p3dof
-from p3dof.model.actuators import Actuator, Actuators, MotorSpec
+from p3dof.model.actuators import Actuator, Actuators
+from p3dof.model.motorlib import MotorSpec
 from p3dof.model.rig import Rig
 from p3dof.sizing.dynamics import PlatformDynamics
 from p3dof.sizing.torque import MARGIN_OK, assess_torque

@@ -315,7 +315,8 @@ def test_smc3_frames_exact_bytes_and_bad_urls():
 
     from p3dof.controllers.smc3 import ENABLE, Smc3Sink, smc3_format
     from p3dof.model.limits import MotorLimits
-    from p3dof.model.rig import Rig, Smc3
+    from p3dof.model.rig import Rig
+    from p3dof.model.rigschema import Smc3
 
     assert smc3_format(((100, 923), (900, 120), (0, 1023))) == (
         "[A{m1:100-923:u16be}][B{m2:900-120:u16be}][C{m3:0-1023:u16be}]"
