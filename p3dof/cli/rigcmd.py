@@ -155,7 +155,7 @@ def _available(rig: Any) -> float:
 def _holding_at_home(rig: Any) -> tuple[np.ndarray, str]:
     """Static motor-shaft torques [N m] that hold the rig's payload at home, and a verdict."""
     from p3dof.sizing.dynamics import PlatformDynamics
-    from p3dof.sizing.torque import shaft_demand
+    from p3dof.sizing.gearing import shaft_demand
 
     crank = PlatformDynamics(rig.geometry, rig.payload.mass_kg, rig.payload.com_height_m).holding_torques(np.zeros(3))
     gear = np.array([m.gear_ratio for m in rig.actuators.motors])

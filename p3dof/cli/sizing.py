@@ -49,7 +49,8 @@ def cmd_size(args: argparse.Namespace) -> int:
     from p3dof.outputs import check_output_dir, check_output_file
     from p3dof.runtime.pipeline import Pipeline
     from p3dof.runtime.sinks import SimulatedMotors
-    from p3dof.sizing.torque import assess_run, plot_torque, search_fix
+    from p3dof.sizing.fixes import search_fix
+    from p3dof.sizing.torque import assess_run, plot_torque
 
     out = check_output_dir(args.out) if args.out else None  # before minutes of work
     write_fix = None

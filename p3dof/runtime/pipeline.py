@@ -171,7 +171,7 @@ class RunSummary:
         cueing: The cueing's own counters (MPC: solves, fallbacks, solve time p50/p99 [ms]).
         perception: The cueing-quality report (:meth:`p3dof.cueing.perception.CueingQuality.as_dict`),
             when one was made (``demo``, ``run --out``, ``assess``).
-        torque: The motor-torque report (:meth:`p3dof.sizing.torque.TorqueReport.as_dict`), likewise.
+        torque: The motor-torque report (:meth:`p3dof.sizing.report.TorqueReport.as_dict`), likewise.
         events: What happened to the motion, in order: ``{"t_s": session time, "event": what}`` for
             e-stops and their resets, pauses and resumes, parks, telemetry lost and back, the device
             lost, a signal.

@@ -16,7 +16,8 @@ from p3dof.model.actuators import Actuator, Actuators
 from p3dof.model.motorlib import MotorSpec
 from p3dof.model.rig import Rig, load_toml, template
 from p3dof.sizing.dynamics import PlatformDynamics
-from p3dof.sizing.torque import MARGIN_OK, Fix, assess_run, assess_torque, position_signal
+from p3dof.sizing.gearing import MARGIN_OK, Fix
+from p3dof.sizing.torque import assess_run, assess_torque, position_signal
 
 ROOT = Path(__file__).resolve().parents[2]
 GEARED = ROOT / "examples" / "rig-geared-34hs59.toml"

@@ -14,7 +14,8 @@ from p3dof.model.actuators import Actuator, Actuators
 from p3dof.model.motorlib import MotorSpec
 from p3dof.model.rig import Rig
 from p3dof.sizing.dynamics import PlatformDynamics
-from p3dof.sizing.torque import MARGIN_OK, assess_torque
+from p3dof.sizing.gearing import MARGIN_OK
+from p3dof.sizing.torque import assess_torque
 
 T = np.arange(0.0, 2.0, 0.01)
 
