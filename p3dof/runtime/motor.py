@@ -31,18 +31,12 @@ class StepperSettings:
             could not fully follow the desired angles).
         max_accel: [rad/s^2] of the crank.
 
-    A rig's motor as its rig file mounts and limits it is :meth:`from_actuator`; the three motors
-    of a rig, :meth:`slowest`.
+    The model of a rig's three motors as its rig file mounts and limits them is :meth:`slowest`.
     """
 
     actuator: Actuator = field(default_factory=Actuator)
     max_speed: float = 1.2
     max_accel: float = 10.0
-
-    @classmethod
-    def from_actuator(cls, actuator: Actuator) -> StepperSettings:
-        """The model of one motor: its drive train and its own speed and acceleration limits."""
-        return cls(actuator, actuator.max_speed, actuator.max_accel)
 
     @classmethod
     def slowest(cls, actuators: Actuators) -> StepperSettings:

@@ -22,6 +22,8 @@ from p3dof.driver import protocol as P
 from p3dof.driver.emulator import EmulatedDevice, Emulator
 from p3dof.model.actuators import Actuator, Actuators
 from p3dof.model.rig import Rig, RigError, save_offsets, template
+from p3dof.runtime.motor import StepperSettings
+from p3dof.runtime.sinks import SimulatedMotors
 
 P3DOF = [sys.executable, "-m", "p3dof"]
 
@@ -495,3 +497,25 @@ def test_device_home_cli_with_switches(capsys):
     with Emulator("tcp", device=d) as emu:
         assert main(["device", "home", emu.url, "--timeout", "20"]) == 0
         assert "home reached" in capsys.readouterr().out
+
+
+def test_the_stepper_model_of_a_rig_file_is_its_mounting_and_slowest_motor(tmp_path):
+    """The simulated motors of a rig file take motor 1's drive train (steps, microsteps, gear) as
+    the Actuator itself, and the slowest motor's speed and acceleration; the built-in rig keeps the
+    paper-like model."""
+    path = tmp_path / "rig.toml"
+    path.write_text(
+        template()
+        .replace("gear_ratio = 1.0 ", "gear_ratio = 3.0 ")
+        .replace(
+            "# [actuators.motor2]\n# direction = -1",
+            "[actuators.motor2]\nmax_speed_deg_s = 90.0\nmax_accel_deg_s2 = 900.0",
+        )
+    )
+    rig = Rig.load(path)
+    st = SimulatedMotors.for_rig(rig).settings
+    assert st.actuator is rig.actuators[0] and st == StepperSettings.slowest(rig.actuators)
+    assert (st.max_speed, st.max_accel) == (pytest.approx(math.radians(90.0)), pytest.approx(math.radians(900.0)))
+    assert st.step_angle == pytest.approx(2 * math.pi / (200 * 8 * 3.0)) == pytest.approx(rig.actuators[0].crank_step)
+    assert SimulatedMotors.for_rig(Rig()).settings == StepperSettings()
+    assert (StepperSettings().max_speed, StepperSettings().max_accel) == (1.2, 10.0)

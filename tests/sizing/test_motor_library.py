@@ -11,12 +11,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from p3dof.exceptions import InvalidInputError
 from p3dof.model import motorlib
 from p3dof.model.actuators import Actuator, Actuators
-from p3dof.model.motorlib import MotorSpec
+from p3dof.model.motorlib import MOTOR_34HS59, MotorKind, MotorSpec
 from p3dof.model.rig import Rig, load_toml, template
 from p3dof.sizing.dynamics import PlatformDynamics
 from p3dof.sizing.gearing import MARGIN_OK, Fix
+from p3dof.sizing.report import PositionSignal
 from p3dof.sizing.torque import assess_run, assess_torque, position_signal
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -76,10 +78,27 @@ def test_every_library_motor_cites_its_source_and_servos_have_a_continuous_curve
             if m.kind == "servo":
                 assert spec.continuous(np.array([0.0]))[0] == pytest.approx(m.rated_torque)
                 assert spec.pullout([0.0])[0] == pytest.approx(m.peak_torque)
-    with pytest.raises(Exception, match="curves at 48 V, 60 V only"):
+    with pytest.raises(Exception, match="curves at 48 V, 60 V only") as volts:
         motorlib.motor("34HS59-5004S", 55)
-    with pytest.raises(Exception, match="not in the library"):
+    with pytest.raises(Exception, match="not in the library") as name:
         motorlib.motor("NEMA-99")
+    # library errors name the value (the CLI adds its flag), not a command-line option
+    assert (volts.value.field, name.value.field) == ("supply_v", "motor")
+
+
+def test_one_motor_description_with_its_kind():
+    """The datasheet (MotorSpec) is one class: the URDF's limit, the torque report and the library
+    all take it; its kind is a MotorKind, its value accepted and printed as the rig file spells it."""
+    from p3dof.model.description import generate_urdf
+
+    assert MotorSpec() == MOTOR_34HS59 and MOTOR_34HS59.kind is MotorKind.STEPPER
+    servo = MotorSpec(kind="servo", curve_rpm=(0.0, 3000.0), curve_torque=(9.0, 3.0), holding_torque=3.0)
+    assert servo.kind is MotorKind.SERVO and f"{servo.kind}" == "servo" and servo.curve_name == "peak"
+    with pytest.raises(InvalidInputError, match="stepper, servo, dc") as e:
+        MotorSpec(kind="hydraulic")
+    assert e.value.field == "kind"
+    assert motorlib.get("SGMSH-10A").kind is MotorKind.SERVO
+    assert f'effort="{MOTOR_34HS59.holding_torque:g}"' in generate_urdf()
 
 
 def test_p3dof_motors_and_rig_init_with_a_motor(tmp_path, capsys):
@@ -181,6 +200,10 @@ def test_a_20_hz_status_stair_is_not_differentiated(dyn):
     auto = assess_run(run, rig)
     raw = assess_run(run, rig, signal="actual")
     assert auto.signal == "commanded" and "position signal:" in auto.lines()[1]
+    assert auto.signal is PositionSignal.COMMANDED and raw.signal is PositionSignal.ACTUAL
+    with pytest.raises(InvalidInputError, match="auto, actual, commanded") as e:
+        assess_run(run, rig, signal="stair")
+    assert e.value.field == "signal"
     assert max(m.peak_Nm for m in raw.motors) > 1.5 * max(m.peak_Nm for m in auto.motors)
     smooth = assess_torque(t, cmd, dynamics=dyn)
     assert max(m.peak_Nm for m in auto.motors) == pytest.approx(max(m.peak_Nm for m in smooth.motors), rel=1e-6)
