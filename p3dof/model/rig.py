@@ -75,10 +75,10 @@ class Rig:
     Attributes:
         name: Free text.
         geometry: Platform geometry (incl. the motor limit).
-        actuators: The three motors' drive trains.
+        actuators: How the three motors are mounted (steps, microsteps, gear, direction, zero, speed).
         link: The controller's connection.
         smc3: The SMC3 board's settings (only for ``--device smc3://``).
-        motor: The motors' torque figures (the same model for all three; ``p3dof size``).
+        motor: The motors' datasheet (the same motor for all three; ``p3dof size``).
         payload: Seat and driver (mass, centre-of-mass height) for the dynamics.
         vr: The centre of rotation for VR motion compensation.
         park: Pose the platform parks at (home: heave, roll, pitch 0).
