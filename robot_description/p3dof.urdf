@@ -110,7 +110,7 @@
     <parent link="base_link" />
     <child link="crank1" />
     <axis xyz="0 1 0" />
-    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="12" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="13" />
   </joint>
   <link name="rod1">
     <inertial>
@@ -196,7 +196,7 @@
     <parent link="base_link" />
     <child link="crank2" />
     <axis xyz="0 1 0" />
-    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="12" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="13" />
   </joint>
   <link name="rod2">
     <inertial>
@@ -282,7 +282,7 @@
     <parent link="base_link" />
     <child link="crank3" />
     <axis xyz="0 1 0" />
-    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="12" />
+    <limit lower="-0.7853981633974483" upper="0.7853981633974483" velocity="3.141592653589793" effort="13" />
   </joint>
   <link name="rod3">
     <inertial>

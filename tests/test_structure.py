@@ -169,17 +169,8 @@ from tests.architecture import LAYERS, MAX_LINES, cycles, folder_of, graph, upwa
 # the tests fail on any other, and on an entry here that no longer occurs
 KNOWN_CYCLES: list[list[str]] = []
 KNOWN_LARGE = {
-    "p3dof.cli.runtime",
-    "p3dof.model.rig",
-    "p3dof.driver.device",
-    "p3dof.sizing.torque",
-    "p3dof.runtime.pipeline",
-    "p3dof.studies.bench",
-    "p3dof.view.server",
     "p3dof.model.kinematics",
     "p3dof.sizing.design",
-    "p3dof.view.explorer",
-    "p3dof.driver.emulator",
 }
 
 

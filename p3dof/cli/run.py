@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from p3dof.runtime.controls import Controls
     from p3dof.runtime.pipeline import Observer, Pipeline
     from p3dof.runtime.report import RunReport
-    from p3dof.sizing.torque import TorqueReport
+    from p3dof.sizing.report import TorqueReport
     from p3dof.telemetry.base import Source
     from p3dof.view.hub import ViewHub
     from p3dof.view.server import ViewServer

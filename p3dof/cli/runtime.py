@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from p3dof.telemetry.fake_gt7 import FakeGT7Console
     from p3dof.telemetry.fake_shm import FakeSharedMemoryGame
     from p3dof.telemetry.replay import ReplaySource
-    from p3dof.view.server import ViewAddress
+    from p3dof.view.policy import ViewAddress
 
 
 def view_address(text: str) -> ViewAddress:

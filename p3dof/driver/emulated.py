@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from p3dof.driver import protocol as P
+from p3dof.model.actuators import Actuator
 from p3dof.runtime.motor import StepperBank, StepperSettings
 
 __all__ = ["CAPABILITIES", "FIRMWARE_VERSION", "MAX_STEP_RATE", "EmulatedDevice"]
@@ -124,7 +125,8 @@ class EmulatedDevice:
     def _make_bank(self) -> StepperBank:
         c = self.config
         step = 2 * math.pi / (c.steps_per_rev * c.microsteps)
-        return StepperBank(StepperSettings(c.steps_per_rev, c.microsteps, c.max_speed * step, c.max_accel * step))
+        drive = Actuator(full_steps_per_rev=c.steps_per_rev, microsteps=c.microsteps)
+        return StepperBank(StepperSettings(drive, c.max_speed * step, c.max_accel * step))
 
     @property
     def step_angle(self) -> float:

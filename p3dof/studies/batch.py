@@ -80,7 +80,7 @@ SIZE_COLUMNS = [
     "fix_verified",
     "error",
 ]
-"""The columns of a ``size`` row (:class:`p3dof.sizing.torque.TorqueReport`): the verdict, the
+"""The columns of a ``size`` row (:class:`p3dof.sizing.report.TorqueReport`): the verdict, the
 smallest margin over the three motors (when, which motor), the largest peak / RMS / static torque at
 the motor shaft [N m], speed [rpm] and microstep rate [1/s], the time any motor misses steps [s],
 and the fix found by re-running the motion (its one-line text; empty without a search)."""
@@ -147,7 +147,7 @@ def expand_recordings(patterns: Sequence[str]) -> list[str]:
 
 def recording_motion(url: str, profile: Any, duration: float | None = None) -> Callable[[Any], Any]:
     """``rig -> (t, crank angles, active)`` of the recording at ``url`` run on that rig's stepper
-    model: the motion the fix search (:func:`p3dof.sizing.torque.search_fix`) re-runs for each
+    model: the motion the fix search (:func:`p3dof.sizing.fixes.search_fix`) re-runs for each
     candidate rig."""
     from p3dof.runtime.session import Session
 
@@ -167,10 +167,10 @@ def find_fix(
     max_step_rate: float | None,
     progress: Callable[[str], None] | None = None,
 ) -> None:
-    """Search the fix of a torque report that is not OK (:func:`p3dof.sizing.torque.search_fix`)
+    """Search the fix of a torque report that is not OK (:func:`p3dof.sizing.fixes.search_fix`)
     and put it into ``tr``: ``tr.fix``, and its text first in ``tr.fixes`` (the gearbox guesses of
     the report give way to it)."""
-    from p3dof.sizing.torque import search_fix
+    from p3dof.sizing.fixes import search_fix
 
     fix = search_fix(rig, motion, payload_kg, com_height_m, max_step_rate, progress=progress)
     tr.fix = fix

@@ -390,7 +390,8 @@ def view_latency(duration: float) -> dict[str, dict[str, float | str]]:
     """Tick latency of a 100 Hz closed-form run of the sample without the view, with the view and
     no client, and with a browser on the page (see :attr:`BenchReport.view_latency`)."""
     from p3dof.runtime.controls import Controls
-    from p3dof.runtime.pipeline import Pipeline, RunReport
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.runtime.report import RunReport
     from p3dof.telemetry import open_source
     from p3dof.view.hub import ViewHub
     from p3dof.view.server import ViewServer

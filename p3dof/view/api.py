@@ -25,7 +25,7 @@ import numpy as np
 
 from p3dof.exceptions import InvalidInputError, P3dofError
 from p3dof.runtime.controls import Controls
-from p3dof.runtime.pipeline import ROW_FIELDS
+from p3dof.runtime.report import ROW_FIELDS
 from p3dof.view.assets import meshcat_js, static_dir
 from p3dof.view.hub import ViewHub
 from p3dof.view.policy import AccessPolicy, BodyRefused, read_json_object

@@ -34,7 +34,7 @@ from p3dof.model.workspace import Extents, extents, ray_edge
 
 if TYPE_CHECKING:
     from p3dof.cueing.perception import CueingQuality
-    from p3dof.runtime.pipeline import RunReport
+    from p3dof.runtime.report import RunReport
     from p3dof.telemetry import TelemetrySample
 
 __all__ = [

@@ -29,7 +29,7 @@ from p3dof.view.scene3d import RigScene
 
 if TYPE_CHECKING:
     from p3dof.model.rig import Rig
-    from p3dof.runtime.pipeline import RunReport
+    from p3dof.runtime.report import RunReport
 
 __all__ = [
     "CUE_COLUMNS",

@@ -218,7 +218,8 @@ class ViewServer:
         lim = pipe.limits
         st["limits"] = {"position_rad": lim.position, "rate_radps": lim.rate, "accel_radps2": lim.accel}
         counters = pipe.counters  # a pipeline's Counters, or a recorded run's dict
-        st["counters"] = counters.as_dict() if hasattr(counters, "as_dict") else dict(counters)
+        counts: dict[str, int] = counters.as_dict() if hasattr(counters, "as_dict") else dict(counters)
+        st["counters"] = counts
         src = pipe.source
         sample = pipe.latest
         age = row[f["t_s"]] - pipe.last_valid
@@ -228,7 +229,7 @@ class ViewServer:
             "timeout_s": pipe.watchdog_timeout,
             "age_s": age if math.isfinite(age) else None,
             "tripped": not math.isfinite(age) or age > pipe.watchdog_timeout,
-            "trips": st["counters"].get("watchdog_trips", 0),
+            "trips": counts.get("watchdog_trips", 0),
         }
         st["active"] = bool(row[f["active"]])
         gains = getattr(pipe, "live_gains", None)  # a recorded run has none
