@@ -107,6 +107,13 @@ def print_summary(
         f"  loop latency p50 {s.latency_ms_p50:.3f} ms, p99 {s.latency_ms_p99:.3f} ms, max {s.latency_ms_max:.3f} ms; "
         f"real-time factor {s.real_time_factor:.1f}x ({s.sim_time_s:.2f} s in {s.wall_time_s:.2f} s)"
     )
+    if s.datagram_latency:
+        d = s.datagram_latency
+        print(
+            f"  latency datagram -> {d['to']}: p50 {d['p50_ms']:.2f} ms, p99 {d['p99_ms']:.2f} ms, "
+            f"max {d['max_ms']:.2f} ms ({d['n']} datagrams; arrival stamped by the "
+            f"{'kernel' if d['clock'] == 'kernel' else 'reader'})"
+        )
     if s.tracking_rms_deg is not None:
         if s.sink == "simulated":
             print("  what the simulated steppers did (an ideal stepper model: it never misses a step):")

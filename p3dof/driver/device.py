@@ -356,8 +356,11 @@ class Device(Link):
         self._last_sp, self._last_sp_t = c.angles, now
         return c.angles
 
-    def send_setpoint(self, angles: object) -> np.ndarray:
-        """Queue motor angles [rad] (non-blocking; the newest wins). Returns what was queued."""
+    def send_setpoint(self, angles: object, arrival: float | None = None) -> np.ndarray:
+        """Queue motor angles [rad] (non-blocking; the newest wins). Returns what was queued.
+
+        ``arrival``: when the telemetry datagram behind these angles arrived [s, :func:`time.time`];
+        the writer adds the latency to :attr:`frame_latency` when it has written their frame."""
         if self.estopped:
             raise DeviceError("e-stop active: reset_estop() first")
         c = self.safe(angles)
@@ -365,7 +368,7 @@ class Device(Link):
         # the nearest steps inside the limit (a limit that is not a whole number of steps rounds in)
         s1, s2, s3 = (max(-lim, min(lim, s)) for s in self.actuators.to_steps_within(c, self.limits.position))
         steps = (s1, s2, s3)
-        self._queue(steps)
+        self._queue(steps, arrival)
         return self.actuators.from_steps(steps)
 
     def estop(self) -> None:

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 from p3dof.driver import protocol as P
 from p3dof.driver.report import DeviceStats
 from p3dof.exceptions import DeviceError, DeviceRefusedError, DeviceTimeout
+from p3dof.latency import LatencyLog
 
 if TYPE_CHECKING:
     import serial
@@ -108,6 +109,9 @@ class Link:
         self._seq = 0
         self._wlock = threading.Lock()
         self._slot: tuple[int, int, int] | None = None  # newest pending setpoint (steps)
+        self._slot_arrival: float | None = None  # when its telemetry datagram arrived [s, time.time()]
+        self.frame_latency = LatencyLog("frame written to the device")
+        """From a telemetry datagram's arrival to its setpoint frame written to the port."""
         self._sending = False  # the writer holds a setpoint it has not written yet
         self._slot_cv = threading.Condition()
         self._pending: dict[int, threading.Event] = {}
@@ -232,18 +236,21 @@ class Link:
             self._shutdown()
 
     # --------------------------------------------------------------- setpoints
-    def _queue(self, steps: tuple[int, int, int]) -> None:
-        """Put a setpoint [steps] in the one-slot queue (a pending one is superseded)."""
+    def _queue(self, steps: tuple[int, int, int], arrival: float | None = None) -> None:
+        """Put a setpoint [steps] in the one-slot queue (a pending one is superseded); ``arrival``:
+        when its telemetry datagram arrived [s, :func:`time.time`] (None: not from a datagram)."""
         with self._slot_cv:
             if self._slot is not None:
                 self.stats.superseded += 1
             self._slot = steps
+            self._slot_arrival = arrival
             self._slot_cv.notify()
 
     def _drop_queued(self) -> None:
         """Forget the queued setpoint (e-stop, park)."""
         with self._slot_cv:
             self._slot = None
+            self._slot_arrival = None
 
     def _writer(self) -> None:
         next_status = 0.0
@@ -253,11 +260,13 @@ class Link:
                 if self._slot is None:
                     self._slot_cv.wait(wait)
                 steps, self._slot = self._slot, None
+                arrival, self._slot_arrival = self._slot_arrival, None
                 self._sending = steps is not None
             try:
                 if steps is not None:
                     if self._connected.is_set() and not self.estopped:
                         self._send(P.MsgType.SETPOINT, P.pack_setpoint(steps))
+                        self.frame_latency.add_since(arrival)  # the frame is written: datagram -> frame
                         self.stats.setpoints_sent += 1
                     else:
                         self.stats.dropped_offline += 1  # link down or e-stop: counted, not sent

@@ -48,6 +48,7 @@ class DeviceSink(Sink):
             self.device = Device(self.url, limits=limits, **self.kw)
         self.device.open()
         self.name = f"device {self.url}"
+        self.frame_latency = self.device.frame_latency
 
     def write(self, t: float, commanded: np.ndarray, dt: float) -> np.ndarray | None:
         dev = self.device
@@ -57,7 +58,7 @@ class DeviceSink(Sink):
             raise DeviceLostError(self.url, time.monotonic() - lost, lost)
         if not self.estopped:
             try:
-                dev.send_setpoint(commanded)
+                dev.send_setpoint(commanded, arrival=self.arrival)
             except DeviceError:
                 if not self.estopped:  # not the e-stop landing between the check and the send
                     raise

@@ -25,6 +25,7 @@ import numpy as np
 
 from p3dof.cueing import Profile, create_cueing, load_profile
 from p3dof.exceptions import DeviceLostError, InvalidInputError, P3dofError
+from p3dof.latency import LatencyLog
 from p3dof.model.kinematics import Platform
 from p3dof.model.limits import MotorLimits
 from p3dof.model.values import Target
@@ -203,6 +204,9 @@ class Pipeline:
         self.counters = Counters()
         self.device_lost_at: float | None = None
         self._lat: list[float] = []
+        self._to_sink = LatencyLog("command handed to the sink")
+        self._arrival: float | None = None  # when this tick's newest datagram arrived (None: no new one)
+        self._started = -math.inf  # wall clock [s, time.time()] when the loop started ticking
         self._was_active = False
         self.events: list[tuple[float, str]] = []
         """(session time [s], what) of every change of the motion's state (:attr:`RunSummary.events`)."""
@@ -212,9 +216,11 @@ class Pipeline:
     def tick(self, now: float) -> None:
         """One control tick at session time ``now`` [s]."""
         t0 = time.perf_counter()
+        self._arrival = None
         for sample in self.source.poll(now):
             self.latest = sample
             self.last_valid = now
+            self._arrival = self.source.arrival
         s = self.latest
         live = s is not None and now - self.last_valid <= self.watchdog_timeout and s.state == GameState.DRIVING
         ctl = self.controls
@@ -227,6 +233,10 @@ class Pipeline:
                 self._gains = self._gains.towards(ctl.gains, self.dt)
                 self.cueing.live = self._gains.as_tuple()
         active = live and not parked and not estop and not (paused and self._level <= 0.0)
+        if not active or (self._arrival is not None and self._arrival < self._started):
+            # the park pose is not the datagram's motion; a datagram that waited for the loop to
+            # start measures the start-up, not the loop: no latency of either
+            self._arrival = None
         flags = (estop, parked, paused, live)
         if flags != self._flags:
             self._note_changes(now, flags)
@@ -330,7 +340,10 @@ class Pipeline:
         self.counters.limit_violations += int(np.any(np.abs(cmd) > self.limits.position))
         self.counters.rate_violations += int(np.any(np.abs(cmd - prev) > self.limits.step(self.dt)))
         self.commanded = cmd
+        self.sink.arrival, self._arrival = self._arrival, None  # one datagram, one latency (parking: none)
         act = self.sink.write(now, cmd, self.dt)
+        if self.sink.frame_latency is None:
+            self._to_sink.add_since(self.sink.arrival)
         self.actual = cmd.copy() if act is None else np.asarray(act, float)
         self.counters.ticks += 1
 
@@ -383,6 +396,7 @@ class Pipeline:
             self.source.close()
             raise
         wall0 = time.monotonic()
+        self._started = time.time()
         k = 0
         interrupted = False
         ended_by = EndedBy.DURATION
@@ -456,6 +470,14 @@ class Pipeline:
                 return True
         return False
 
+    def datagram_latency(self) -> dict[str, object] | None:
+        """From a telemetry datagram's arrival to the setpoint frame written to the device (the
+        device sink's own measurement) or, for other sinks, to the command handed to the sink:
+        :meth:`p3dof.latency.LatencyLog.summary` so far (None: no datagram has reached the output)."""
+        log = self.sink.frame_latency if self.sink.frame_latency is not None else self._to_sink
+        log.clock = self.source.arrival_clock
+        return log.summary()
+
     def _latched_estop_at(self) -> float | None:
         """When the e-stop that is still latched was pressed (None: not latched at the end)."""
         if not (self.controls is not None and self.controls.estop):
@@ -497,6 +519,7 @@ class Pipeline:
             estop_latched_at_s=self._latched_estop_at(),
             driven_s=c.active_ticks * self.dt,
             game=getattr(self.source, "game", None) if not self.source.replay else None,
+            datagram_latency=self.datagram_latency(),
         )
         rep = RunReport.from_rows(self._rows, summary)
         if len(rep.t):

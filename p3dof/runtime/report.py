@@ -132,6 +132,11 @@ class RunSummary:
         device_lost_at_s: Session time the device was lost for good (the run ended there), or None.
         watchdog_trips, overruns: Telemetry losses; late ticks.
         latency_ms_p50, latency_ms_p99, latency_ms_max: Tick latency [ms].
+        datagram_latency: From a telemetry datagram's arrival to the setpoint frame written to the
+            device (a device sink; to the command handed to the sink otherwise), per datagram that
+            reached the output: ``{"to", "clock", "n", "p50_ms", "p99_ms", "max_ms", "clock_steps"}``
+            (:meth:`p3dof.latency.LatencyLog.summary`); None for a source without datagrams (a
+            replay, shared memory).
         sim_time_s, wall_time_s, real_time_factor: Session time, wall time and their ratio.
         motor_gain_k: The gain k.
         motors_deg: Per motor min/max desired angle [deg].
@@ -198,6 +203,7 @@ class RunSummary:
         return self.estop_latched_at_s is not None or self.ended_by in _CUT_SHORT
 
     game: str | None = None
+    datagram_latency: dict[str, Any] | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""

@@ -26,6 +26,7 @@ from typing import IO, Any, Protocol
 
 import numpy as np
 
+from p3dof.latency import LatencyLog
 from p3dof.model.limits import MotorLimits
 from p3dof.model.rig import Rig
 from p3dof.registry import Entry, Registry
@@ -52,6 +53,12 @@ class Sink(abc.ABC):
     def __init__(self) -> None:
         self.limits: MotorLimits | None = None
         self.estopped = False
+        self.arrival: float | None = None
+        """Set by the pipeline before each :meth:`write`: when the datagram behind this command
+        arrived [s, :func:`time.time`], or None (no new datagram this tick, or a replay)."""
+        self.frame_latency: LatencyLog | None = None
+        """A sink that writes frames on a thread of its own (the device link) measures from
+        :attr:`arrival` to the frame written, here; None: the pipeline measures to :meth:`write`."""
 
     def open(self, limits: MotorLimits) -> None:
         """Start; ``limits`` are the run's motor limits (kept in ``self.limits``)."""

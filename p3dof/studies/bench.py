@@ -31,6 +31,7 @@ from p3dof.model.values import Target
 from p3dof.studies.bench_cases import (
     SolverRun,
     bare_inverse,
+    datagram_latency,
     design_speed,
     jump_vs_smooth,
     naive_mink_step,
@@ -77,6 +78,8 @@ class BenchReport:
     tick by tick), and ``design``: ``ms_per_candidate`` (vectorised sweep), ``before_ms_per_candidate``
     (the per-candidate code); ``closed-form (before)``: the generic layer with the numpy Newton FK."""
     view_latency: dict[str, dict[str, float | str]] = field(default_factory=dict)
+    datagram_latency: dict[str, dict[str, object]] = field(default_factory=dict)
+    """Telemetry datagram arrival -> setpoint frame written (:func:`bench_cases.datagram_latency`)."""
     """The live view's cost to the control loop: the closed form at 100 Hz on the wall clock
     ``without view``, ``view, no client`` and ``view + browser`` (headless Chromium on the page;
     where Chromium is missing, a WebSocket client reading the stream instead, and said so)."""
@@ -162,6 +165,20 @@ class BenchReport:
                     f"| {name} | {v['ticks']:.0f} | {v['latency_ms_p50']:.2f} / {v['latency_ms_p99']:.2f} / "
                     f"{v['latency_ms_max']:.2f} | {v['overruns']:.0f} | {v.get('frames_sent', 0):.0f} |"
                 )
+        if self.datagram_latency:
+            lines += [
+                "",
+                "| latency, datagram -> output (one process, 100 Hz) | to | p50 / p99 / max [ms] | datagrams | stamped by |",
+                "|---|---|---|---|---|",
+            ]
+            for name, d in self.datagram_latency.items():
+                if "error" in d:
+                    lines.append(f"| {name} | not measured: {d['error']} | | | |")
+                    continue
+                lines.append(
+                    f"| {name} | {d['to']} | {d['p50_ms']:.2f} / {d['p99_ms']:.2f} / {d['max_ms']:.2f} | {d['n']} "
+                    f"| {d['clock']} |"
+                )
         return "\n".join(lines) + "\n"
 
 
@@ -219,6 +236,7 @@ def run_bench(
     progress: Callable[[str], None] | None = None,
     realtime_duration: float | None = None,
     view_duration: float | None = None,
+    datagram_duration: float | None = None,
 ) -> BenchReport:
     """Run the comparison (``quick``: fewer repetitions, under a minute on 2 cores)."""
     from p3dof.solving import load_solvers
@@ -268,6 +286,11 @@ def run_bench(
     if view_d > 0:
         say("live view: tick latency with and without a browser")
         view = view_latency(view_d)
+    dg_d = datagram_duration if datagram_duration is not None else (3.0 if quick else 10.0)
+    dgram = {}
+    if dg_d > 0:
+        say("latency: telemetry datagram -> setpoint frame")
+        dgram = datagram_latency(dg_d)
     say("issue 27: jumping vs smooth steps, design sweep")
     n_jump = 200 if quick else 1000
     speed: dict[str, dict[str, float]] = {n: jump_vs_smooth(n, n_jump) for n in names}
@@ -312,6 +335,7 @@ def run_bench(
         realtime_1khz=realtime,
         speed=speed,
         view_latency=view,
+        datagram_latency=dgram,
     )
 
 

@@ -27,6 +27,7 @@ __all__ = [
     "ViewCase",
     "attach_client",
     "bare_inverse",
+    "datagram_latency",
     "design_speed",
     "jump_vs_smooth",
     "jumping",
@@ -480,3 +481,41 @@ def attach_client(url: str) -> tuple[Callable[[], None], ClientKind]:
         th.join(timeout=5)
 
     return close, ClientKind.WEBSOCKET
+
+
+def datagram_latency(duration: float) -> dict[str, dict[str, object]]:
+    """From a telemetry datagram's arrival to the setpoint frame written, in one process: a fake
+    Forza sender at 60 Hz on loopback into the UDP source, the pipeline at 100 Hz (closed form), and
+    (a) the device sink, to the emulated controller over a pty (the frame written to the port by
+    the link's writer thread), (b) the simulated motors (the command handed to the sink). Per case
+    :meth:`p3dof.latency.LatencyLog.summary`, or ``{"error": why}``."""
+    import socket
+
+    from p3dof.driver.emulator import Emulator
+    from p3dof.driver.sink import DeviceSink
+    from p3dof.runtime.pipeline import Pipeline
+    from p3dof.runtime.sinks import SimulatedMotors, Sink
+    from p3dof.telemetry import open_source
+    from p3dof.telemetry.fake import FakeUdpSender
+
+    def one(sink: Sink) -> dict[str, object]:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        pipe = Pipeline(open_source(f"forza://127.0.0.1:{port}"), sink, rate=100.0, record=False)
+        sender = FakeUdpSender("forza", "127.0.0.1", port, rate=60.0)
+        sender.start()
+        try:
+            rep = pipe.run_realtime(duration=duration)
+        finally:
+            sender.stop()
+        return rep.summary.datagram_latency or {"error": "no datagram reached the output"}
+
+    out: dict[str, dict[str, object]] = {}
+    try:
+        with Emulator("pty") as emu:
+            out["UDP -> device (emulator, pty)"] = one(DeviceSink(emu.url))
+    except (P3dofError, OSError) as e:  # no pty here (Windows): said, not a crash
+        out["UDP -> device (emulator, pty)"] = {"error": str(e)}
+    out["UDP -> simulated motors"] = one(SimulatedMotors())
+    return out

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from p3dof.telemetry.base import Source, SourceStats, UdpListener, host_port, log, receive_all, udp_socket
+from p3dof.telemetry.base import Source, SourceStats, UdpListener, host_port, log, receive_stamped, udp_socket
 from p3dof.telemetry.sample import TelemetryError, TelemetrySample
 
 __all__ = ["LOCK_AFTER", "SHM_GAMES", "UDP_GAMES", "AutoSource"]
@@ -177,6 +177,7 @@ class AutoSource(Source):
                 assert isinstance(src, UdpListener)
                 cand = src
             cand.sock = self._sockets[port]
+            cand.adopt_stamps()
             cand.quiet = True
             self._udp.setdefault(port, []).append((scheme, cand))
         for scheme in self.shm_games:
@@ -204,7 +205,9 @@ class AutoSource(Source):
     # --------------------------------------------------------------------------- poll
     def poll(self, now: float) -> list[TelemetrySample]:
         if self.chosen is not None:
-            return self.chosen.poll(now)
+            got = self.chosen.poll(now)
+            self.arrival, self.arrival_clock = self.chosen.arrival, self.chosen.arrival_clock
+            return got
         if not self._sockets and not self._shm:
             self.open()
         found: dict[str, list[TelemetrySample]] = {}
@@ -212,12 +215,14 @@ class AutoSource(Source):
             cands = self._udp.get(port, [])
             for _, cand in cands:
                 cand.keepalive(now)
-            for data in receive_all(sock, 4096, "auto"):
+            stamped = bool(cands) and cands[0][1].arrival_clock == "kernel"
+            for data, arrived in receive_stamped(sock, 4096, "auto", stamped):
                 self._own.received += 1
                 for scheme, cand in cands:
                     s = cand.feed(data)
                     if s is not None:
                         found.setdefault(scheme, []).append(s)
+                        cand.arrival = arrived
         t = time.monotonic()
         for scheme, src in self._shm.items():
             retry = self._shm_retry.get(scheme)
@@ -241,6 +246,8 @@ class AutoSource(Source):
             self._hits[scheme] = self._hits.get(scheme, 0) + len(samples)
             if self._hits[scheme] >= LOCK_AFTER:
                 self._choose(scheme)
+                if self.chosen is not None:
+                    self.arrival, self.arrival_clock = self.chosen.arrival, self.chosen.arrival_clock
                 return samples
         return []
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import errno
 import logging
 import socket
+import struct
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -20,7 +21,23 @@ from p3dof.telemetry.sample import TelemetryError, TelemetrySample, validate
 
 log = logging.getLogger("p3dof.telemetry")
 
-__all__ = ["Source", "SourceStats", "UdpListener", "host_port", "receive_all", "udp_socket"]
+__all__ = [
+    "Source",
+    "SourceStats",
+    "UdpListener",
+    "enable_arrival_stamps",
+    "host_port",
+    "receive_all",
+    "receive_stamped",
+    "udp_socket",
+]
+
+_SO_TIMESTAMPNS = 35
+"""Linux's ``SO_TIMESTAMPNS`` (``SO_TIMESTAMPNS_OLD`` of asm-generic/socket.h; Python's socket module
+does not name it): the kernel stamps each datagram with its arrival time (a ``struct timespec`` in
+CLOCK_REALTIME, the clock of :func:`time.time`), read from ``recvmsg``'s ancillary data."""
+_GENERIC_SOCKET_ABI = ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64", "armv7l", "armv6l", "riscv64", "ppc64le")
+"""Machines whose socket option numbers are asm-generic's (alpha, mips, parisc and sparc differ)."""
 
 
 @dataclass
@@ -52,6 +69,14 @@ class Source:
 
     url: str = ""
     replay: bool = False
+    arrival: float | None = None
+    """When the datagram behind the newest accepted sample arrived [s, :func:`time.time`'s clock]:
+    the kernel's receive stamp where the system gives one (Linux), else the time it was read; None
+    for a source that is not fed by datagrams (replays, shared memory). The pipeline carries it to the
+    sink, which measures the latency from a datagram to the frame written for it."""
+    arrival_clock: str = ""
+    """How :attr:`arrival` is taken: ``"kernel"`` (the kernel's receive stamp) or ``"read"`` (when
+    p3dof read the datagram: it misses the time the datagram waited in the socket buffer)."""
     quiet: bool = False
     """Log rejections at debug level only (``--source auto`` offers every game's datagrams to
     every candidate on a shared port: their rejections are expected)."""
@@ -156,6 +181,13 @@ class UdpListener(Source):
         self.url = url
         self.sock: socket.socket | None = None
         self._t0 = time.monotonic()
+        self._stamped = False
+
+    def adopt_stamps(self) -> None:
+        """Stamp the datagrams of :attr:`sock` (a socket opened by someone else: ``--source auto``)."""
+        if self.sock is not None:
+            self._stamped = enable_arrival_stamps(self.sock)
+            self.arrival_clock = "kernel" if self._stamped else "read"
 
     def open(self) -> None:
         """Bind the UDP port.
@@ -165,6 +197,7 @@ class UdpListener(Source):
         """
         self.sock = udp_socket(self.host, self.port, bind=True, what=self.description)
         self.port = self.sock.getsockname()[1]
+        self.adopt_stamps()
 
     def close(self) -> None:
         if self.sock is not None:
@@ -210,25 +243,58 @@ class UdpListener(Source):
         assert self.sock is not None
         self.keepalive(now)
         out = []
-        for data in receive_all(self.sock, self.max_datagram, self.url):
+        for data, arrived in receive_stamped(self.sock, self.max_datagram, self.url, self._stamped):
             ok = self.feed(data)
             if ok is not None:
                 out.append(ok)
+                self.arrival = arrived
         return out
 
 
-def receive_all(sock: socket.socket, size: int, what: str = "") -> list[bytes]:
-    """The datagrams waiting on a non-blocking socket (each at most ``size`` bytes)."""
+def enable_arrival_stamps(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram of ``sock`` with its arrival time (Linux); False where
+    the system cannot (then :func:`receive_stamped` takes the time a datagram is read)."""
+    import platform
+    import sys
+
+    if sys.platform != "linux" or platform.machine().lower() not in _GENERIC_SOCKET_ABI:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def receive_stamped(sock: socket.socket, size: int, what: str = "", stamped: bool = False) -> list[tuple[bytes, float]]:
+    """The datagrams waiting on a non-blocking socket (each at most ``size`` bytes), each with its
+    arrival time [s, :func:`time.time`'s clock]: the kernel's stamp when ``stamped``
+    (:func:`enable_arrival_stamps`) and one came with it, else the time it was read."""
     out = []
+    space = socket.CMSG_SPACE(16) if stamped else 0
     while True:
         try:
-            out.append(sock.recv(size))
+            if stamped:
+                data, ancillary, _, _ = sock.recvmsg(size, space)
+                arrived = None
+                for level, kind, raw in ancillary:
+                    if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(raw) >= 16:
+                        sec, nsec = struct.unpack("@qq", raw[:16])
+                        arrived = sec + nsec * 1e-9
+                out.append((data, time.time() if arrived is None else arrived))
+            else:
+                out.append((sock.recv(size), time.time()))
         except (BlockingIOError, InterruptedError):
             break
         except OSError as e:  # e.g. an ICMP error reported on the socket: not the end of a run
             log.debug("%s: recv: %s", what, e)
             break
     return out
+
+
+def receive_all(sock: socket.socket, size: int, what: str = "") -> list[bytes]:
+    """The datagrams waiting on a non-blocking socket (each at most ``size`` bytes)."""
+    return [data for data, _ in receive_stamped(sock, size, what)]
 
 
 def host_port(netloc: str, default: int) -> tuple[str, int]:

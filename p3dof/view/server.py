@@ -204,6 +204,8 @@ class ViewServer:
             st["running"] = False
             return st
         st["running"] = True
+        latency = getattr(pipe, "datagram_latency", None)  # a pipeline's; a recorded run has none
+        st["datagram_latency"] = latency() if callable(latency) else None
         f = _FIELDS_INDEX
         st["t_s"] = row[f["t_s"]]
         st["motors_rad"] = {k: [row[f[f"{k}{n}_rad"]] for n in (1, 2, 3)] for k in ("desired", "commanded", "actual")}

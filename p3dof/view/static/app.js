@@ -266,6 +266,10 @@ function showStatus(s) {
     add("pose out (VR)", `${what}; ${po.sent} written, ${po.skipped} skipped, ${po.errors} errors`);
   }
   if (s.motors_rad) add("motors actual", s.motors_rad.actual.map(v => `${(v * DEG).toFixed(2)}°`).join("  "));
+  if (s.datagram_latency) {
+    const d = s.datagram_latency;
+    add(`datagram → ${d.to}`, `p50 ${fmt(d.p50_ms, 2)} ms, p99 ${fmt(d.p99_ms, 2)} ms, max ${fmt(d.max_ms, 2)} ms (${fmt(d.n, 0)} datagrams, stamped by the ${d.clock === "kernel" ? "kernel" : "reader"})`);
+  }
   if (s.latency_ms && s.latency_ms.p50 != null) add("tick latency", `p50 ${fmt(s.latency_ms.p50, 3)} ms, p99 ${fmt(s.latency_ms.p99, 3)} ms, max ${fmt(s.latency_ms.max, 3)} ms`);
   if (s.counters) add("counters", fmt(s.counters, 0));
   if (s.sink) add("sink", s.sink);
