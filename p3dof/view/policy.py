@@ -30,6 +30,7 @@ from __future__ import annotations
 import hmac
 import ipaddress
 import json
+import re
 import secrets
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -86,6 +87,10 @@ def parse_view_address(text: str) -> ViewAddress:
     if not 0 <= p <= 65535:
         raise InvalidInputError("view_address", text, "port must be in 0..65535")
     return ViewAddress(host, p)
+
+
+_HOST_NAME = re.compile(r"(?=.{1,253}\Z)(?!-)[A-Za-z0-9-]{1,63}(?<!-)(\.(?!-)[A-Za-z0-9-]{1,63}(?<!-))*\.?")
+"""A DNS host name (RFC 1123: dot-separated labels of letters, digits and inner hyphens)."""
 
 
 def split_host(header: str) -> str:
@@ -162,7 +167,11 @@ class AccessPolicy:
         names = set()
         for name in allowed_hosts:
             n = split_host(str(name))
-            if not n or any(c in n for c in "/ @?#"):
+            if "*" in n:
+                raise InvalidInputError(
+                    "view_host", name, "no wildcards: name each host the page is opened by (e.g. myrig.local)"
+                )
+            if not (_ip(n) is not None or _HOST_NAME.fullmatch(n)):
                 raise InvalidInputError("view_host", name, "must be a host name or address (e.g. myrig.local)")
             names.add(n)
         bound = split_host(address.host)

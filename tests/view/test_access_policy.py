@@ -237,3 +237,29 @@ def test_in_chromium_a_rebound_page_can_neither_read_nor_drive_the_rig(view, reb
     ctl.reset_estop()
     ctl.set_gains(master=1.0)
     b.get("about:blank")
+
+
+@pytest.mark.parametrize("name", ["*", "*.local", "-rig", "rig-", "a b", "x" * 64, "rig..lan", "rig/x"])
+def test_view_host_must_name_a_host_wildcards_are_refused(name):
+    from p3dof.exceptions import InvalidInputError
+    from p3dof.view.policy import AccessPolicy, parse_view_address
+
+    with pytest.raises(InvalidInputError, match="view_host") as e:
+        AccessPolicy(parse_view_address("127.0.0.1:0"), allowed_hosts=[name])
+    assert ("wildcards" in str(e.value)) == ("*" in name)
+    for ok in ("myrig.local", "MyRig", "rig-1.lan", "192.168.1.5", "[::1]"):
+        assert AccessPolicy(parse_view_address("127.0.0.1:0"), allowed_hosts=[ok]).allowed_hosts
+
+
+def test_the_command_line_names_the_flag_of_a_refused_value():
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "demo", "--duration", "1", "--view", "127.0.0.1:0", "--view-host", "*"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 1 and r.stderr.startswith("p3dof: error: --view-host *: no wildcards"), r.stderr
+    assert "Traceback" not in r.stderr
