@@ -135,7 +135,7 @@ class ClosedFormSolver(Solver):
         if not all(abs(x) <= plat.geometry.motor_limit + LIMIT_TOLERANCE for x in ml):
             return None  # limits wider than the geometry's: the generic path decides
         try:
-            kl, _, pose, _, _ = plat._forward_floats(ml, self._q[KNEE_Q].tolist())
+            kl, _, pose, _, _ = plat._fk.solve(ml, self._q[KNEE_Q].tolist())
         except P3dofError:
             return None
         R = _rotation(pose.roll, pose.pitch, pose.yaw)

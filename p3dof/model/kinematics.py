@@ -1,4 +1,4 @@
-"""Closed-form inverse kinematics, Newton forward kinematics, batch forms.
+"""Closed-form inverse kinematics (one pose and batches); forward kinematics via :mod:`p3dof.model.forward`.
 
 Conventions (``docs/conventions.md``): world frame O at motor-axis height, x forward (towards
 motor 1), y left, z up. Plate frame P at the centre of the C_n triangle, x towards C_1.
@@ -24,9 +24,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from p3dof.exceptions import AssemblyError, InvalidInputError, UnreachableError
+from p3dof.exceptions import InvalidInputError, UnreachableError
+from p3dof.model.forward import NewtonFK
+from p3dof.model.forward import wrap_angle as _wrap_scalar
+from p3dof.model.forward import wrap_angles as _wrap
 from p3dof.model.geometry import TABLE_I, PlatformGeometry
-from p3dof.model.values import BatchIKSolution, FKSolution, IKSolution, Pose, Target, euler_zyx
+from p3dof.model.values import BatchIKSolution, FKSolution, IKSolution, Pose, Target
 from p3dof.model.values import finite_vector as _finite_vec
 
 __all__ = ["LIMIT_TOLERANCE", "Platform"]
@@ -34,34 +37,8 @@ __all__ = ["LIMIT_TOLERANCE", "Platform"]
 Previous = IKSolution | FKSolution | ArrayLike | None
 """What ``previous`` may be: a solution, motor angles (3,) [rad], or None."""
 
-_TWO_PI = 2.0 * math.pi
-
 LIMIT_TOLERANCE = 1e-9
 """Motor angles within this much beyond the limit [rad] count as at the limit (rounding)."""
-
-
-def _wrap(a: ArrayLike) -> np.ndarray:
-    """Wrap angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), _TWO_PI)
-
-
-def _wrap_scalar(a: float) -> float:
-    return math.pi - (math.pi - a) % _TWO_PI
-
-
-def _solve3(J: list[list[float]], b: list[float]) -> list[float] | None:
-    """x with J x = b for a 3x3 J in plain floats (Cramer's rule), None if J is singular."""
-    (a, b_, c), (d, e, f), (g, h, i) = J
-    c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g  # cofactors of the first row
-    det = a * c0 + b_ * c1 + c * c2
-    if not (det != 0.0 and math.isfinite(det)):
-        return None
-    x, y, z = b
-    return [
-        (x * c0 + y * (c * h - b_ * i) + z * (b_ * f - c * e)) / det,
-        (x * c1 + y * (a * i - c * g) + z * (c * d - a * f)) / det,
-        (x * c2 + y * (b_ * g - a * h) + z * (a * e - b_ * d)) / det,
-    ]
 
 
 class Platform:
@@ -82,19 +59,13 @@ class Platform:
         self.home_height = g.home_height
         self._home_knee = np.full(3, g.home_knee_angle)
         self._uxy = [(float(self._u[n, 0]), float(self._u[n, 1])) for n in range(3)]
-        vx, vy = self._v[:, 0], self._v[:, 1]
-        z0 = np.zeros(3)
-        self._Kv = np.stack(
-            [np.stack([z0, z0, vy], 1), np.stack([z0, z0, -vx], 1), np.stack([-vy, vx, z0], 1)], 1
-        )  # K_n = [v_n]x with v_n = (vx, vy, 0)
-        self._Kv2 = self._Kv @ self._Kv
         self._vxy = [(float(self._v[n, 0]), float(self._v[n, 1])) for n in range(3)]
         self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
         self._cu = list(zip(self._cxy, self._uxy))
         # Columns (3, 1) for the legs-major batch closed form.
         self._cx, self._cy = self._c[:, :1].copy(), self._c[:, 1:2].copy()
         self._ux, self._uy = self._u[:, :1].copy(), self._u[:, 1:2].copy()
-        self._A_list = [(float(a[0]), float(a[1]), float(a[2])) for a in self._A]
+        self._fk = NewtonFK(g)
         self._scalar_consts = (float(g.R), float(g.l1), float(g.l1) ** 2, float(g.l2) ** 2, 2.0 * float(g.l1))
 
     def __repr__(self) -> str:
@@ -424,27 +395,11 @@ class Platform:
     # --------------------------------------------------------------------------- forward
     def leg_points(self, motor_angles: ArrayLike, knee_angles: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """B_n and C_n in the world frame for given joint angles, each (3, 3) [m]."""
-        g = self.geometry
-        m = np.asarray(motor_angles, float)
-        k = np.asarray(knee_angles, float)
-        u = self._u
-        ez = np.array([0.0, 0.0, 1.0])
-        B = self._A + g.l1 * (-np.cos(m)[:, None] * u + np.sin(m)[:, None] * ez)
-        e = m + k
-        C = B + g.l2 * (-np.cos(e)[:, None] * u + np.sin(e)[:, None] * ez)
-        return B, C
+        return self._fk.leg_points(motor_angles, knee_angles)
 
     def pose_from_points(self, C: np.ndarray) -> Pose:
         """Plate pose from the three ball-joint centres C_n (3, 3) [m]."""
-        p = C.mean(axis=0)
-        e1 = C[0] - p
-        e1 /= np.linalg.norm(e1)
-        n = np.cross(C[1] - C[0], C[2] - C[0])
-        n /= np.linalg.norm(n)
-        e2 = np.cross(n, e1)
-        Rm = np.column_stack([e1, e2, n])
-        roll, pitch, yaw = euler_zyx(Rm)
-        return Pose(float(p[0]), float(p[1]), float(p[2]), roll, pitch, yaw, float(p[2] - self.home_height))
+        return self._fk.pose_from_points(C)
 
     def rod_end_misalignment(
         self, motor_angles: ArrayLike, knee_angles: ArrayLike, plate_rotation: ArrayLike
@@ -482,14 +437,13 @@ class Platform:
         max_iterations: int = 50,
         check_limits: bool = True,
     ) -> FKSolution:
-        """Forward kinematics by Newton's method on the eq. (13) constraints.
+        """Forward kinematics by Newton's method on the eq. (13) constraints (:mod:`p3dof.model.forward`).
 
-        The unknowns are the three knee angles; the motor angles are given. The iteration is that of
-        :meth:`_forward_reference` (a numpy transcription kept as the tests' reference) in plain
-        floats: the analytic 3x3 constraint Jacobian solved by Cramer's rule, the same backtracking
-        line search and stopping rule. Warm-started from the last state (a real-time loop passes its
-        previous solution), it needs one or two corrections per tick, and costs about a tenth of the
-        numpy form (issue 27: the pose of rate-clamped angles).
+        The unknowns are the three knee angles; the motor angles are given. Plain floats: the
+        analytic 3x3 constraint Jacobian solved by Cramer's rule, a backtracking line search.
+        Warm-started from the last state (a real-time loop passes its previous solution), it needs
+        one or two corrections per tick, and costs about a tenth of the numpy form
+        (:meth:`_forward_reference`; issue 27: the pose of rate-clamped angles).
 
         Args:
             motor_angles: theta_n1 (3,) [rad].
@@ -505,124 +459,9 @@ class Platform:
                 is singular, or the plate came out upside down).
             InvalidInputError: Non-finite motor angles.
         """
-        m = _finite_vec("motor_angles", motor_angles)
-        g = self.geometry
-        ml = m.tolist()
-        if check_limits:
-            for n in range(3):
-                if abs(ml[n]) > g.motor_limit + LIMIT_TOLERANCE:
-                    raise UnreachableError(n + 1, "motor_limit", float(ml[n]), g.motor_limit)
-        if previous is None:
-            k0 = self._home_knee.tolist()
-        elif isinstance(previous, (IKSolution, FKSolution)):
-            k0 = np.asarray(previous.knee_angles, float).tolist()
-        else:
-            k0 = _finite_vec("previous", previous).tolist()
-        k, C, pose, err, it = self._forward_floats(ml, k0, tol, max_iterations)
-        return FKSolution(m.copy(), np.array(k), pose, np.array(C), it, err)
-
-    def _forward_floats(
-        self, m: list[float], k0: list[float], tol: float = 1e-12, max_iterations: int = 50
-    ) -> tuple[list[float], list[tuple[float, float, float]], Pose, float, int]:
-        """:meth:`forward` on plain floats without input checks (finite motor angles within the
-        limits, the caller's job): wrapped knees, C_n, pose, residual [m], iterations.
-
-        Raises:
-            AssemblyError: As :meth:`forward`.
-        """
-        k, C, err, it = self._newton_knees(m, k0, tol, max_iterations)
-        pose = self._pose_scalar(C)
-        normal_z = math.cos(pose.roll) * math.cos(pose.pitch)  # pose.rotation[2, 2]
-        if not normal_z > 0.0 or abs(pose.roll) > math.pi / 2:
-            raise AssemblyError("assembly found with the plate upside down", np.array(m), err, it)
-        return [_wrap_scalar(x) for x in k], C, pose, err, it
-
-    def _newton_knees(
-        self, m: list[float], k: list[float], tol: float, max_iterations: int
-    ) -> tuple[list[float], list[tuple[float, float, float]], float, int]:
-        """The Newton iteration of :meth:`forward` in plain floats: knees, C_n, residual [m], iterations.
-
-        With the motor angles fixed, B_n is fixed and C_n = B_n + l2 (-cos(e) u_n + sin(e) e_z),
-        e = theta_n1 + theta_n2; dC_n/dk_n = l2 (sin(e) u_n + cos(e) e_z)."""
-        g = self.geometry
-        side = g.side
-        side2 = side * side
-        twoside = 2.0 * side
-        l1, l2 = g.l1, g.l2
-        legs = []
-        for (ax, ay, az), (ux, uy), mn in zip(self._A_list, self._uxy, m):
-            r1 = l1 * math.cos(mn)  # B_n = A_n + l1 (-cos(m) u_n + sin(m) e_z)
-            legs.append((ax - r1 * ux, ay - r1 * uy, az + l1 * math.sin(mn), ux, uy, mn))
-
-        def residual(k: list[float]) -> tuple[list[float], list[tuple[float, float, float]], list[tuple[float, float]]]:
-            C = []
-            sc = []
-            for (bx, by, bz, ux, uy, mn), kn in zip(legs, k):
-                e = mn + kn
-                ce, se = math.cos(e), math.sin(e)
-                C.append((bx - l2 * ce * ux, by - l2 * ce * uy, bz + l2 * se))
-                sc.append((se, ce))
-            (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = C
-            f = [
-                ((x0 - x1) ** 2 + (y0 - y1) ** 2 + (z0 - z1) ** 2 - side2) / twoside,
-                ((x0 - x2) ** 2 + (y0 - y2) ** 2 + (z0 - z2) ** 2 - side2) / twoside,
-                ((x2 - x1) ** 2 + (y2 - y1) ** 2 + (z2 - z1) ** 2 - side2) / twoside,
-            ]
-            return f, C, sc
-
-        f, C, sc = residual(k)
-        it = 0
-        while True:
-            err = max(abs(f[0]), abs(f[1]), abs(f[2]))
-            if err <= tol:
-                break
-            if it >= max_iterations or not err == err:
-                raise AssemblyError(
-                    f"forward kinematics did not converge in {max_iterations} iterations "
-                    f"(residual {err:.3e} m) for motor angles {np.degrees(m).round(3).tolist()} deg",
-                    np.array(m),
-                    err,
-                    it,
-                )
-            dC = [(l2 * se * lg[3], l2 * se * lg[4], l2 * ce) for (se, ce), lg in zip(sc, legs)]  # dC_n/dk_n
-            J = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
-            for row, (i, j) in enumerate(((0, 1), (0, 2), (2, 1))):
-                ci, cj, di, dj = C[i], C[j], dC[i], dC[j]
-                dx, dy, dz = (ci[0] - cj[0]) / side, (ci[1] - cj[1]) / side, (ci[2] - cj[2]) / side
-                J[row][i] += dx * di[0] + dy * di[1] + dz * di[2]
-                J[row][j] -= dx * dj[0] + dy * dj[1] + dz * dj[2]
-            step = _solve3(J, [-f[0], -f[1], -f[2]])
-            if step is None:
-                raise AssemblyError("singular constraint Jacobian: no unique assembly", np.array(m), err, it)
-            # Backtracking line search keeps Newton from wandering to another assembly.
-            a = 1.0
-            while True:
-                kn = [k[0] + a * step[0], k[1] + a * step[1], k[2] + a * step[2]]
-                fn, Cn, scn = residual(kn)
-                if max(abs(fn[0]), abs(fn[1]), abs(fn[2])) < err or a < 1e-4:
-                    break
-                a *= 0.5
-            k, f, C, sc = kn, fn, Cn, scn
-            it += 1
-        return k, C, err, it
-
-    def _pose_scalar(self, C: list[tuple[float, float, float]]) -> Pose:
-        """:meth:`pose_from_points` in plain floats."""
-        (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = C
-        px, py, pz = (x0 + x1 + x2) / 3.0, (y0 + y1 + y2) / 3.0, (z0 + z1 + z2) / 3.0
-        ex, ey, ez = x0 - px, y0 - py, z0 - pz
-        s = math.sqrt(ex * ex + ey * ey + ez * ez)
-        ex, ey, ez = ex / s, ey / s, ez / s
-        ax, ay, az = x1 - x0, y1 - y0, z1 - z0
-        bx, by, bz = x2 - x0, y2 - y0, z2 - z0
-        nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-        s = math.sqrt(nx * nx + ny * ny + nz * nz)
-        nx, ny, nz = nx / s, ny / s, nz / s
-        e2z = nx * ey - ny * ex  # (n x e1)_z
-        pitch = math.asin(max(-1.0, min(1.0, -ez)))
-        roll = math.atan2(e2z, nz)
-        yaw = math.atan2(ey, ex)
-        return Pose(px, py, pz, roll, pitch, yaw, pz - self.home_height)
+        m, k0 = self._forward_inputs(motor_angles, previous, check_limits)
+        k, C, pose, err, it = self._fk.solve(m.tolist(), k0.tolist(), tol, max_iterations)
+        return FKSolution(m, np.array(k), pose, np.array(C), it, err)
 
     def _forward_reference(
         self,
@@ -633,87 +472,26 @@ class Platform:
         max_iterations: int = 50,
         check_limits: bool = True,
     ) -> FKSolution:
-        """The numpy transcription of :meth:`forward` (the reference the tests compare the plain-float
-        path with; same algorithm, same iterations).
+        """:meth:`forward` by the numpy transcription of the same iteration
+        (:meth:`p3dof.model.forward.NewtonFK.reference`, the tests' reference); same arguments,
+        checks and errors."""
+        m, k0 = self._forward_inputs(motor_angles, previous, check_limits)
+        return self._fk.reference(m, k0, tol, max_iterations)
 
-        Forward kinematics by Newton's method on the eq. (13) constraints.
-
-        The unknowns are the three knee angles; the motor angles are given.
-
-        Args:
-            motor_angles: theta_n1 (3,) [rad].
-            previous: A previous :class:`FKSolution`/:class:`IKSolution` (or knee angles (3,))
-                to warm-start from; default the home knee angle.
-            tol: Convergence tolerance on the largest residual [m].
-            max_iterations: Newton iteration cap.
-            check_limits: Reject motor angles beyond the motor limit.
-
-        Raises:
-            UnreachableError: A motor angle is beyond the limit (``check_limits``).
-            AssemblyError: No assembly found (Newton did not converge, the constraint Jacobian
-                is singular, or the plate came out upside down).
-            InvalidInputError: Non-finite motor angles.
-        """
-        m = _finite_vec("motor_angles", motor_angles)
-        g = self.geometry
+    def _forward_inputs(
+        self, motor_angles: ArrayLike, previous: Previous, check_limits: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The checked motor angles and the starting knee angles of :meth:`forward`, each (3,) (copies)."""
+        m = np.array(_finite_vec("motor_angles", motor_angles))
         if check_limits:
-            for n in range(3):
-                if abs(m[n]) > g.motor_limit + LIMIT_TOLERANCE:
-                    raise UnreachableError(n + 1, "motor_limit", float(m[n]), g.motor_limit)
+            lim = self.geometry.motor_limit
+            for n, mn in enumerate(m.tolist()):
+                if abs(mn) > lim + LIMIT_TOLERANCE:
+                    raise UnreachableError(n + 1, "motor_limit", float(mn), lim)
         if previous is None:
-            k = self._home_knee.copy()
+            k0 = self._home_knee.copy()
         elif isinstance(previous, (IKSolution, FKSolution)):
-            k = np.asarray(previous.knee_angles, float).copy()
+            k0 = np.array(previous.knee_angles, float)
         else:
-            k = _finite_vec("previous", previous).copy()
-        pairs = ((0, 1), (0, 2), (2, 1))
-        side2 = g.side**2
-        u = self._u
-        ez = np.array([0.0, 0.0, 1.0])
-
-        def residual(k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            _, C = self.leg_points(m, k)
-            f = np.array([np.dot(C[i] - C[j], C[i] - C[j]) - side2 for i, j in pairs])
-            return f / (2.0 * g.side), C  # ~ metres near the solution
-
-        f, C = residual(k)
-        it = 0
-        while True:
-            err = float(np.max(np.abs(f)))
-            if err <= tol:
-                break
-            if it >= max_iterations:
-                raise AssemblyError(
-                    f"forward kinematics did not converge in {max_iterations} iterations "
-                    f"(residual {err:.3e} m) for motor angles {np.degrees(m).round(3).tolist()} deg",
-                    m,
-                    err,
-                    it,
-                )
-            e = m + k
-            dC = g.l2 * (np.sin(e)[:, None] * u + np.cos(e)[:, None] * ez)  # dC_n / dk_n
-            J = np.zeros((3, 3))
-            for row, (i, j) in enumerate(pairs):
-                d = (C[i] - C[j]) / g.side
-                J[row, i] += d @ dC[i]
-                J[row, j] -= d @ dC[j]
-            try:
-                step = np.linalg.solve(J, -f)
-            except np.linalg.LinAlgError:
-                raise AssemblyError("singular constraint Jacobian: no unique assembly", m, err, it) from None
-            # Backtracking line search keeps Newton from wandering to another assembly.
-            a = 1.0
-            while True:
-                kn = k + a * step
-                fn, Cn = residual(kn)
-                if np.max(np.abs(fn)) < err or a < 1e-4:
-                    break
-                a *= 0.5
-            k, f, C = kn, fn, Cn
-            it += 1
-        k = _wrap(k)
-        pose = self.pose_from_points(C)
-        normal_z = pose.rotation[2, 2]
-        if normal_z <= 0.0 or abs(pose.roll) > math.pi / 2:
-            raise AssemblyError("assembly found with the plate upside down", m, err, it)
-        return FKSolution(m.copy(), k, pose, C, it, err)
+            k0 = np.array(_finite_vec("previous", previous))
+        return m, k0

@@ -14,7 +14,8 @@ import p3dof
 from p3dof.model.geometry import TABLE_I, PlatformGeometry
 from p3dof.model.kinematics import Platform
 from p3dof.model.rig import Rig
-from p3dof.sizing.design import Bounds, evaluate_candidate, holding_torques, optimise, pareto_front, rig_text, sweep
+from p3dof.sizing.design import Bounds, evaluate_candidate, holding_torques, optimise, rig_text, sweep
+from p3dof.sizing.pareto import pareto_front
 
 
 def test_pareto_front_on_constructed_points():

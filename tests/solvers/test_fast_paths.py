@@ -150,11 +150,11 @@ def test_vectorised_design_equals_the_per_candidate_code():
 def test_pareto_front_of_many_equals_brute_force(compiled, monkeypatch):
     """The numpy blocks, the sieve and (where numba is installed) the compiled loop give the brute
     force's front, ties and duplicates included."""
-    from p3dof.sizing import design
-    from p3dof.sizing.design import pareto_front
+    from p3dof.sizing import pareto
+    from p3dof.sizing.pareto import pareto_front
 
     if not compiled:
-        monkeypatch.setattr(design, "_KERNEL", [None])
+        monkeypatch.setattr(pareto, "_KERNEL", [None])
 
     rng = np.random.default_rng(11)
     for n, k in ((1200, 3), (900, 5), (2500, 2)):
