@@ -53,7 +53,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_models.py
 	$(PY) benchmarks/bench_cueing.py
 	$(PY) benchmarks/bench_dynamics.py
-	$(PY) -m solvers.benchmark
+	$(PY) benchmarks/bench_solvers.py
 
 # common commands without activating the venv
 ik: $(STAMP)

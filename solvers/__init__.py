@@ -20,15 +20,19 @@ from __future__ import annotations
 from typing import Any
 
 from p3dof.exceptions import UnknownSolverError
+from p3dof.model.kinematics import Platform
 from p3dof.registry import Registry, UnknownNameError
 
-from .base import DEFAULT_MAX_RATE, ActiveLimit, LimitKind, PassiveViolation, Result, Solver
+from .base import DEFAULT_MAX_RATE, PassivePolicy, Solver
+from .results import ActiveLimit, Fallback, LimitKind, PassiveViolation, Result
 
 __all__ = [
     "DEFAULT_MAX_RATE",
     "REGISTRY",
     "ActiveLimit",
+    "Fallback",
     "LimitKind",
+    "PassivePolicy",
     "PassiveViolation",
     "Result",
     "Solver",
@@ -58,7 +62,7 @@ def available() -> list[str]:
     return REGISTRY.available()
 
 
-def create(name: str, platform: Any = None, **options: Any) -> Solver:
+def create(name: str, platform: Platform | None = None, **options: Any) -> Solver:
     """Instantiate a solver by name.
 
     Raises:

@@ -19,8 +19,8 @@ import enum
 import math
 import numbers
 import time
-from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from collections.abc import Iterable
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -31,13 +31,15 @@ from p3dof.model.description import JOINT_NAMES, KNEE_Q, MOTOR_Q
 from p3dof.model.limits import MOTOR_34HS59, MotorLimits
 from p3dof.model.values import Pose, Target, euler_zyx
 
-__all__ = ["DEFAULT_MAX_RATE", "ActiveLimit", "LimitKind", "PassiveViolation", "Result", "Solver", "coerce_target"]
+from .results import ActiveLimit, Fallback, LimitKind, PassiveViolation, Result
+
+__all__ = ["DEFAULT_MAX_RATE", "PassivePolicy", "Solver", "coerce_target"]
 
 DEFAULT_MAX_RATE = MOTOR_34HS59.max_velocity
 """Default step-rate limit per motor [rad/s] (180 deg/s, see :class:`p3dof.model.limits.MotorSpec`)."""
 
 
-def coerce_target(target: Any) -> Target:
+def coerce_target(target: object) -> Target:
     """A :class:`p3dof.Target` from a Target or a (heave, roll, pitch) triple.
 
     Raises:
@@ -49,7 +51,7 @@ def coerce_target(target: Any) -> Target:
     if isinstance(target, (str, bytes, bytearray, memoryview)):  # iterable, but never three numbers
         raise InvalidInputError("target", target, why)
     try:
-        h, r, p = target
+        h, r, p = cast("Iterable[float]", target)  # checked below
     except (TypeError, ValueError):
         raise InvalidInputError("target", target, why) from None
     for v in (h, r, p):
@@ -58,102 +60,19 @@ def coerce_target(target: Any) -> Target:
     return Target(float(h), float(r), float(p))
 
 
-class LimitKind(str, enum.Enum):
-    """Which motor limit acted on a step."""
+class PassivePolicy(str, enum.Enum):
+    """What a step does when it would take a passive joint out of its range (``passive=``; the
+    strings ``"reject"``, ``"warn"``, ``"raise"`` are accepted as well)."""
 
-    POSITION = "position"
-    RATE = "rate"
-    ACCEL = "accel"
-
-
-@dataclass(frozen=True)
-class ActiveLimit:
-    """One limit that was active on a motor (``str()`` gives e.g. ``"motor2:rate"``).
-
-    Attributes:
-        motor: Motor number, 1-based.
-        kind: :class:`LimitKind`.
-    """
-
-    motor: int
-    kind: LimitKind
+    REJECT = "reject"
+    """Shorten the step or hold, so the state never enters such a pose from a valid one."""
+    WARN = "warn"
+    """Accept the pose and flag it in the result."""
+    RAISE = "raise"
+    """Raise :class:`p3dof.PassiveJointError`; the state is unchanged."""
 
     def __str__(self) -> str:
-        return f"motor{self.motor}:{self.kind.value}"
-
-
-@dataclass(frozen=True)
-class PassiveViolation:
-    """A passive joint outside its allowed range.
-
-    Attributes:
-        joint: ``"knee1".."knee3"`` or ``"rod_end1".."rod_end3"``.
-        value: The angle [rad] (knee angle, or rod-end misalignment).
-        lower, upper: The allowed range [rad].
-    """
-
-    joint: str
-    value: float
-    lower: float
-    upper: float
-
-    def __str__(self) -> str:
-        if self.joint.startswith("knee"):
-            return f"{self.joint} at {math.degrees(self.value):.1f} deg outside the allowed range"
-        return f"rod end {self.joint[-1]} misaligned {math.degrees(self.value):.1f} deg"
-
-
-@dataclass(frozen=True)
-class Result:
-    """Outcome of :meth:`Solver.solve` or :meth:`Solver.step`.
-
-    Attributes:
-        motor_angles: (3,) [rad].
-        q: All joint coordinates (9,) [rad], order ``joint_names``.
-        joint_names: Names of the entries of ``q``.
-        converged: Task error below the solver's tolerance.
-        iterations: Iterations (``solve``) or 1 (``step``).
-        task_error: (3,) heave [m], roll [rad], pitch [rad] error (achieved - target).
-        closure_residual: Largest loop-closure residual [m].
-        limited: The limits that were active, as :class:`ActiveLimit` values.
-        solve_time: Wall time of the backend work [s].
-        pose: Achieved plate pose.
-        passive: Passive joints outside their ranges (empty when all are fine).
-        warnings: Human-readable notes (the passive violations, an unreachable target).
-        fallback: ``""`` normally; ``"shortened"`` if the full step would have folded the mechanism
-            (or failed to assemble) and a shorter one was taken; ``"held"`` if the motors held still.
-    """
-
-    motor_angles: np.ndarray
-    q: np.ndarray
-    joint_names: tuple[str, ...]
-    converged: bool
-    iterations: int
-    task_error: np.ndarray
-    closure_residual: float
-    limited: tuple[ActiveLimit, ...]
-    solve_time: float
-    pose: Pose
-    passive: tuple[PassiveViolation, ...] = ()
-    warnings: tuple[str, ...] = field(default_factory=tuple)
-    fallback: str = ""
-
-    @property
-    def passive_ok(self) -> bool:
-        """Knee angles and rod-end misalignments within the configured ranges."""
-        return not self.passive
-
-    @property
-    def knee_angles(self) -> np.ndarray:
-        return np.asarray(self.q[KNEE_Q])
-
-    @property
-    def task_error_norm(self) -> float:
-        return math.hypot(*(float(x) for x in self.task_error))
-
-    def limited_kinds(self, kind: LimitKind) -> tuple[int, ...]:
-        """Motors (1-based) on which limit ``kind`` was active."""
-        return tuple(a.motor for a in self.limited if a.kind == kind)
+        return self.value
 
 
 class Solver(abc.ABC):
@@ -170,11 +89,12 @@ class Solver(abc.ABC):
         knee_range: Allowed knee angles (lower, upper) [rad].
         max_misalignment: Allowed rod-end misalignment [rad].
         strict_passive: Shortcut for ``passive="raise"``.
-        passive: What a step does when it would take a passive joint out of its range (a knee
-            beyond ``knee_range``, a rod end misaligned beyond ``max_misalignment``: a folded or
-            misassembled mechanism): ``"reject"`` (default) shortens the step or holds, so the state
-            never enters such a pose from a valid one; ``"warn"`` accepts it and flags it in the
-            result; ``"raise"`` raises :class:`p3dof.PassiveJointError` (the state is unchanged).
+        passive: A :class:`PassivePolicy` (or its string): what a step does when it would take a
+            passive joint out of its range (a knee beyond ``knee_range``, a rod end misaligned
+            beyond ``max_misalignment``: a folded or misassembled mechanism): ``"reject"`` (default)
+            shortens the step or holds, so the state never enters such a pose from a valid one;
+            ``"warn"`` accepts it and flags it in the result; ``"raise"`` raises
+            :class:`p3dof.PassiveJointError` (the state is unchanged).
         **options: Backend options (see each backend's ``OPTIONS``).
     """
 
@@ -193,7 +113,7 @@ class Solver(abc.ABC):
         knee_range: tuple[float, float] = (math.radians(20.0), math.radians(160.0)),
         max_misalignment: float = math.radians(45.0),
         strict_passive: bool = False,
-        passive: str = "reject",
+        passive: PassivePolicy | str = PassivePolicy.REJECT,
         **options: Any,
     ) -> None:
         type(self).check_options(
@@ -221,7 +141,7 @@ class Solver(abc.ABC):
         self.max_iterations = int(max_iterations)
         self.knee_range = (float(knee_range[0]), float(knee_range[1]))
         self.max_misalignment = float(max_misalignment)
-        self.passive = "raise" if strict_passive else passive
+        self.passive = PassivePolicy.RAISE if strict_passive else PassivePolicy(passive)
         self.joint_names = JOINT_NAMES
         self._referee = PinocchioModel.from_geometry(g)
         self._q = self._referee.home_configuration()
@@ -242,7 +162,7 @@ class Solver(abc.ABC):
         knee_range: tuple[float, float] = (math.radians(20.0), math.radians(160.0)),
         max_misalignment: float = math.radians(45.0),
         strict_passive: bool = False,
-        passive: str = "reject",
+        passive: PassivePolicy | str = PassivePolicy.REJECT,
         **options: Any,
     ) -> None:
         """Validate the constructor's options without building anything (a rig file's
@@ -292,8 +212,12 @@ class Solver(abc.ABC):
             )
         if not isinstance(strict_passive, bool):
             raise InvalidOptionError(cls.name, "strict_passive", valid, "must be true or false for")
-        if passive not in ("reject", "warn", "raise"):
-            raise InvalidOptionError(cls.name, "passive", ["reject", "warn", "raise"], f"unknown value {passive!r} for")
+        try:
+            PassivePolicy(passive)
+        except (ValueError, TypeError):
+            raise InvalidOptionError(
+                cls.name, "passive", [p.value for p in PassivePolicy], f"unknown value {passive!r} for"
+            ) from None
         cls._check_backend_options({**cls.OPTIONS, **options})
 
     @classmethod  # noqa: B027 - optional hook
@@ -448,20 +372,20 @@ class Solver(abc.ABC):
         lo, hi = self.limits.bounds(m, dt, self._v)
         return lo - m, hi - m
 
-    def _safety(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, tuple[ActiveLimit, ...], str]:
+    def _safety(self, q: np.ndarray, dt: float) -> tuple[np.ndarray, tuple[ActiveLimit, ...], Fallback]:
         """Clamp the motors (:meth:`MotorLimits.clamp`), close the loops, and accept the result only
         if it is assembled and its passive joints are in range (unless the current state is not
         either). Otherwise the motor move is halved (from the current, valid state) until it is,
-        down to holding still. Returns (q, active limits, note: "" | "shortened" | "held")."""
+        down to holding still. Returns (q, active limits, how the step fell back)."""
         q = np.array(q, float)
         m0 = self._q[MOTOR_Q]
         if not np.isfinite(q).all():
             q = self._q.copy()  # a backend failure never reaches the motors
         c = self.limits.clamp(q[MOTOR_Q], m0, dt, self._v)
         q[MOTOR_Q] = c.angles
-        note = ""
-        good = self._assembled(q, first=True, require_valid=self.passive == "reject")
-        if good is not None and self.passive == "raise":
+        note = Fallback.NONE
+        good = self._assembled(q, first=True, require_valid=self.passive is PassivePolicy.REJECT)
+        if good is not None and self.passive is PassivePolicy.RAISE:
             bad = self._passive_violations(good)
             if bad:
                 v = bad[0]
@@ -472,21 +396,23 @@ class Solver(abc.ABC):
             for frac in (0.5, 0.25, 0.125, 0.0625):
                 trial = self._q.copy()
                 trial[MOTOR_Q] = m0 + frac * d
-                good = self._assembled(trial, first=False, require_valid=was_ok and self.passive == "reject")
+                good = self._assembled(
+                    trial, first=False, require_valid=was_ok and self.passive is PassivePolicy.REJECT
+                )
                 if good is not None:
-                    note = "shortened"
+                    note = Fallback.SHORTENED
                     break
             else:
-                good, note = self._q.copy(), "held"
+                good, note = self._q.copy(), Fallback.HELD
         q = good
         m = q[MOTOR_Q]
         limited = []
         for n in range(3):
             if abs(m[n]) >= self.limits.position:
                 limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
-            if note == "" and c.rate[n]:
+            if note is Fallback.NONE and c.rate[n]:
                 limited.append(ActiveLimit(n + 1, LimitKind.RATE))
-            elif note == "" and c.accel[n]:
+            elif note is Fallback.NONE and c.accel[n]:
                 limited.append(ActiveLimit(n + 1, LimitKind.ACCEL))
         return q, tuple(limited), note
 
@@ -543,7 +469,12 @@ class Solver(abc.ABC):
         return out
 
     def _result(
-        self, target: Target, iters: int, elapsed: float, limited: tuple[ActiveLimit, ...], note: str = ""
+        self,
+        target: Target,
+        iters: int,
+        elapsed: float,
+        limited: tuple[ActiveLimit, ...],
+        note: Fallback = Fallback.NONE,
     ) -> Result:
         q = self._q.copy()
         pose, res = self._referee.evaluate(q)
@@ -554,9 +485,9 @@ class Solver(abc.ABC):
         converged = bool(np.max(np.abs(err)) <= self.tol) and math.hypot(*err) <= self.tol  # no overflow
         if not converged and any(a.kind == LimitKind.POSITION for a in limited):
             warnings.append("target out of reach: saturated at the motor limits")
-        if note == "shortened":
+        if note is Fallback.SHORTENED:
             warnings.append("step shortened: the full step would fold the mechanism or not assemble")
-        elif note == "held":
+        elif note is Fallback.HELD:
             warnings.append("motors held: no valid assembly towards the target from here")
         return Result(
             motor_angles=q[MOTOR_Q].copy(),

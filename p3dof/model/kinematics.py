@@ -19,26 +19,24 @@ Closed form (the paper's "recursive method", solved exactly instead of numerical
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from p3dof.exceptions import InvalidInputError, UnreachableError
-from p3dof.model.forward import NewtonFK
+from p3dof.exceptions import UnreachableError
+from p3dof.model.batch import LIMIT_TOLERANCE, BatchClosedForm
+from p3dof.model.forward import NewtonFK, Point
 from p3dof.model.forward import wrap_angle as _wrap_scalar
-from p3dof.model.forward import wrap_angles as _wrap
 from p3dof.model.geometry import TABLE_I, PlatformGeometry
 from p3dof.model.values import BatchIKSolution, FKSolution, IKSolution, Pose, Target
 from p3dof.model.values import finite_vector as _finite_vec
 
 __all__ = ["LIMIT_TOLERANCE", "Platform"]
 
+_TWO_PI = 2.0 * math.pi
+
 Previous = IKSolution | FKSolution | ArrayLike | None
 """What ``previous`` may be: a solution, motor angles (3,) [rad], or None."""
-
-LIMIT_TOLERANCE = 1e-9
-"""Motor angles within this much beyond the limit [rad] count as at the limit (rounding)."""
 
 
 class Platform:
@@ -62,57 +60,14 @@ class Platform:
         self._vxy = [(float(self._v[n, 0]), float(self._v[n, 1])) for n in range(3)]
         self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
         self._cu = list(zip(self._cxy, self._uxy))
-        # Columns (3, 1) for the legs-major batch closed form.
-        self._cx, self._cy = self._c[:, :1].copy(), self._c[:, 1:2].copy()
-        self._ux, self._uy = self._u[:, :1].copy(), self._u[:, 1:2].copy()
+        self._legc = tuple((cx, cy, ux, uy) for (cx, cy), (ux, uy) in self._cu)  # per leg, for the fused path
+        self._batch = BatchClosedForm(g)
         self._fk = NewtonFK(g)
         self._scalar_consts = (float(g.R), float(g.l1), float(g.l1) ** 2, float(g.l2) ** 2, 2.0 * float(g.l1))
 
     def __repr__(self) -> str:
         g = self.geometry
         return f"Platform(R={g.R}, r={g.r}, l1={g.l1}, l2={g.l2})"
-
-    # ------------------------------------------------------------------ closed form core
-    def _plate_batch(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> tuple[np.ndarray, ...]:
-        """Step 1 of the closed form, vectorised: parasitic x, y, yaw (N,) and the C_n components,
-        legs-major (3, N) (broadcasting along the long axis is several times faster than along a
-        length-3 one)."""
-        try:
-            heave, roll, pitch = np.broadcast_arrays(
-                *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (heave, roll, pitch))
-            )
-        except ValueError as e:  # lengths that do not broadcast, or values that are not numbers
-            raise InvalidInputError("heave, roll, pitch", "...", f"cannot be read as N poses ({e})") from None
-        if heave.ndim != 1:
-            raise InvalidInputError("heave, roll, pitch", heave.shape, "must be scalars or 1-D arrays of poses")
-        cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-        cx, cy, ux, uy = self._cx, self._cy, self._ux, self._uy  # (3, 1)
-        # q_n = Ry(pitch) Rx(roll) c_n, each (3 legs, N)
-        srsp, srcp = sr * sp, sr * cp
-        qx = cx * cp + cy * srsp
-        qy = cy * cr
-        qz = cy * srcp - cx * sp
-        alpha = (ux * qx + uy * qy).sum(axis=0)  # radial parts
-        beta = (ux * qy - uy * qx).sum(axis=0)  # tangential parts
-        yaw = np.arctan2(-beta, alpha)
-        cyw, syw = np.cos(yaw), np.sin(yaw)
-        Qx = cyw * qx - syw * qy
-        Qy = syw * qx + cyw * qy
-        t = ux * Qy - uy * Qx  # v_n . Q_n with v_n = (-uy, ux)
-        x = (2.0 / 3.0) * (uy * t).sum(axis=0)
-        y = -(2.0 / 3.0) * (ux * t).sum(axis=0)
-        z = heave + self.home_height
-        return x, y, z, yaw, x + Qx, y + Qy, z + qz
-
-    def _legs_batch(self, Cx: np.ndarray, Cy: np.ndarray, Cz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Step 2, vectorised over legs-major (3, N) C_n components: reach ratio, home-branch motor
-        angles (unwrapped) and the inward distances from A_n, each (3, N)."""
-        g = self.geometry
-        din = g.R - (self._ux * Cx + self._uy * Cy)
-        D = np.hypot(din, Cz)
-        ratio = (D * D + g.l1**2 - g.l2**2) / (2.0 * g.l1 * D)
-        t1 = np.arctan2(Cz, din) - np.arccos(np.clip(ratio, -1.0, 1.0))
-        return ratio, t1, din
 
     # --------------------------------------------------------------------------- inverse
     def inverse(
@@ -144,12 +99,13 @@ class Platform:
                 raise
         return self._saturate(target, prev_t1, prev_t2)
 
-    def _previous(self, previous: Previous) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def _previous(self, previous: Previous) -> tuple[list[float] | None, list[float] | None]:
+        """``previous`` as plain-float motor and knee angles (None where not given)."""
         if previous is None:
             return None, None
         if isinstance(previous, (IKSolution, FKSolution)):
-            return np.asarray(previous.motor_angles, float), np.asarray(previous.knee_angles, float)
-        return _finite_vec("previous", previous), None
+            return np.asarray(previous.motor_angles, float).tolist(), np.asarray(previous.knee_angles, float).tolist()
+        return _finite_vec("previous", previous).tolist(), None
 
     def _plate_scalar(
         self, heave: float, roll: float, pitch: float
@@ -180,7 +136,9 @@ class Platform:
         z = heave + self.home_height
         return x, y, z, yaw, Q
 
-    def _solve_scalar(self, heave: float, roll: float, pitch: float) -> tuple[Any, ...]:
+    def _solve_scalar(
+        self, heave: float, roll: float, pitch: float
+    ) -> tuple[float, float, float, float, list[Point], list[float], list[tuple[float, float, float, float]]]:
         """The closed form for one pose in plain floats, both branches (the operations of
         :meth:`_plate_batch` and :meth:`_legs_batch`; without numpy a single pose is several times
         faster).
@@ -211,18 +169,126 @@ class Platform:
     def _inverse_exact(
         self,
         target: Target,
-        prev_t1: np.ndarray | None,
-        prev_t2: np.ndarray | None,
+        p1: list[float] | None,
+        p2: list[float] | None,
         requested: Target,
         saturated: bool = False,
     ) -> IKSolution:
+        """The closed form of ``target`` with the branch nearest ``p1``/``p2`` (previous motor and
+        knee angles, or None), as a solution object.
+
+        Raises:
+            UnreachableError: The target is out of reach (rod) or needs a motor beyond its limit.
+        """
+        m, k, C, x, y, z, yaw = self._ik_floats(target.heave, target.roll, target.pitch, p1, p2, target)
+        pose = Pose(x, y, z, target.roll, target.pitch, yaw, target.heave)
+        pi = math.pi
+        k0, k1, k2 = k
+        branches = (
+            "home" if 0.0 < k0 < pi else "alt",
+            "home" if 0.0 < k1 < pi else "alt",
+            "home" if 0.0 < k2 < pi else "alt",
+        )
+        return IKSolution(np.array(m), np.array(k), pose, np.array(C), branches, target, requested, saturated)
+
+    def _ik_floats(
+        self,
+        heave: float,
+        roll: float,
+        pitch: float,
+        p1: list[float] | None,
+        p2: list[float] | None,
+        target: Target | None = None,
+    ) -> tuple[list[float], list[float], list[Point], float, float, float, float]:
+        """The closed form in plain floats, fused (the operations of :meth:`_solve_scalar` and the
+        branch choice of :meth:`_inverse_reference`, in the same order, so bit for bit the same):
+        motor angles, knee angles, C_n, x, y, z, yaw. The alternative branch of a leg is computed
+        only when there is a previous solution it could be nearer to.
+
+        Raises:
+            UnreachableError: As :meth:`_inverse_exact` (``target`` is named in it).
+        """
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        (c0x, c0y, u0x, u0y), (c1x, c1y, u1x, u1y), (c2x, c2y, u2x, u2y) = self._legc
+        # step 1 (:meth:`_plate_scalar`)
+        q0x, q0y, q0z = c0x * cp + c0y * sr * sp, c0y * cr, -c0x * sp + c0y * sr * cp
+        q1x, q1y, q1z = c1x * cp + c1y * sr * sp, c1y * cr, -c1x * sp + c1y * sr * cp
+        q2x, q2y, q2z = c2x * cp + c2y * sr * sp, c2y * cr, -c2x * sp + c2y * sr * cp
+        sa = u0x * q0x + u0y * q0y + (u1x * q1x + u1y * q1y) + (u2x * q2x + u2y * q2y)
+        sb = -u0y * q0x + u0x * q0y + (-u1y * q1x + u1x * q1y) + (-u2y * q2x + u2x * q2y)
+        yaw = math.atan2(-sb, sa)
+        cyw, syw = math.cos(yaw), math.sin(yaw)
+        Q0x, Q0y = cyw * q0x - syw * q0y, syw * q0x + cyw * q0y
+        Q1x, Q1y = cyw * q1x - syw * q1y, syw * q1x + cyw * q1y
+        Q2x, Q2y = cyw * q2x - syw * q2y, syw * q2x + cyw * q2y
+        t0, t1, t2 = -u0y * Q0x + u0x * Q0y, -u1y * Q1x + u1x * Q1y, -u2y * Q2x + u2x * Q2y
+        x = (-u0y * t0 + -u1y * t1 + -u2y * t2) * (-2.0 / 3.0)
+        y = (u0x * t0 + u1x * t1 + u2x * t2) * (-2.0 / 3.0)
+        z = heave + self.home_height
+        # step 2 (:meth:`_solve_scalar`): the reach of each rod first (it takes precedence)
+        R, l1, l1sq, l2sq, twol1 = self._scalar_consts
+        C = [(x + Q0x, y + Q0y, z + q0z), (x + Q1x, y + Q1y, z + q1z), (x + Q2x, y + Q2y, z + q2z)]
+        din = [
+            R - (u0x * C[0][0] + u0y * C[0][1]),
+            R - (u1x * C[1][0] + u1y * C[1][1]),
+            R - (u2x * C[2][0] + u2y * C[2][1]),
+        ]
+        D = [math.hypot(din[0], C[0][2]), math.hypot(din[1], C[1][2]), math.hypot(din[2], C[2][2])]
+        rt = [(d * d + l1sq - l2sq) / twol1 / d for d in D]
+        for n in range(3):
+            if not abs(rt[n]) <= 1.0:
+                raise UnreachableError(n + 1, "rod", float(abs(rt[n])), 1.0, target)
+        lim = self.geometry.motor_limit
+        atan2, sin, cos, pi, tau = math.atan2, math.sin, math.cos, math.pi, _TWO_PI
+        m = [0.0, 0.0, 0.0]
+        k = [0.0, 0.0, 0.0]
+        for n in range(3):  # pi - (pi - a) % tau is wrap_angle(a), inlined
+            Cz, dn = C[n][2], din[n]
+            gamma = atan2(Cz, dn)
+            ac = math.acos(rt[n])
+            a1 = gamma - ac
+            t1n = pi - (pi - a1) % tau
+            k1n = pi - (pi - (atan2(Cz - l1 * sin(a1), dn - l1 * cos(a1)) - a1)) % tau
+            if p1 is not None:
+                dm1 = pi - (pi - (t1n - p1[n])) % tau
+                d1 = dm1**2
+                if p2 is not None:
+                    d1 += (pi - (pi - (k1n - p2[n])) % tau) ** 2
+                # The other branch's motor angle is 2 ac round the circle from this one, so it is at
+                # least sep - |dm1| from the previous one: when that is clearly farther than d1, the
+                # home branch is kept without computing the other (the common case in a loop).
+                sep = min(2.0 * ac, tau - 2.0 * ac)
+                lb = sep - abs(dm1)
+                if not (lb > 0.0 and lb * lb > d1 * (1.0 + 1e-6) + 1e-12):
+                    a2 = gamma + ac
+                    t2n = pi - (pi - a2) % tau
+                    k2n = pi - (pi - (atan2(Cz - l1 * sin(a2), dn - l1 * cos(a2)) - a2)) % tau
+                    d2 = (pi - (pi - (t2n - p1[n])) % tau) ** 2
+                    if p2 is not None:
+                        d2 += (pi - (pi - (k2n - p2[n])) % tau) ** 2
+                    if d2 < d1:  # ties keep the home branch
+                        t1n, k1n = t2n, k2n
+            if abs(t1n) > lim + LIMIT_TOLERANCE:
+                raise UnreachableError(n + 1, "motor_limit", float(t1n), lim, target)
+            m[n] = -lim if t1n < -lim else (lim if t1n > lim else t1n)  # rounding within LIMIT_TOLERANCE
+            k[n] = k1n
+        return m, k, C, x, y, z, yaw
+
+    def _inverse_reference(
+        self,
+        target: Target,
+        p1: list[float] | None,
+        p2: list[float] | None,
+        requested: Target,
+        saturated: bool = False,
+    ) -> IKSolution:
+        """:meth:`_inverse_exact` through :meth:`_solve_scalar` (both branches of every leg, then
+        the choice): the reference the tests compare the fused plain-float path with, bit for bit."""
         x, y, z, yaw, C, ratio, legs = self._solve_scalar(target.heave, target.roll, target.pitch)
         for n in range(3):
             if not abs(ratio[n]) <= 1.0:
                 raise UnreachableError(n + 1, "rod", float(abs(ratio[n])), 1.0, target)
         wrap = _wrap_scalar
-        p1 = None if prev_t1 is None else prev_t1.tolist()
-        p2 = None if prev_t2 is None else prev_t2.tolist()
         lim = self.geometry.motor_limit
         m = [0.0, 0.0, 0.0]
         k = [0.0, 0.0, 0.0]
@@ -244,9 +310,10 @@ class Platform:
         branches = (b[0], b[1], b[2])
         return IKSolution(np.array(m), np.array(k), pose, np.array(C), branches, target, requested, saturated)
 
-    def _reachable(self, target: Target, prev_t1: np.ndarray | None, prev_t2: np.ndarray | None) -> bool:
+    def _reachable(self, target: Target, p1: list[float] | None, p2: list[float] | None, s: float = 1.0) -> bool:
+        """Whether ``target.scaled(s)`` is reachable on the branch nearest ``p1``/``p2``."""
         try:
-            self._inverse_exact(target, prev_t1, prev_t2, target)
+            self._ik_floats(target.heave * s, target.roll * s, target.pitch * s, p1, p2)
         except UnreachableError:
             return False
         return True
@@ -254,8 +321,8 @@ class Platform:
     def _saturate(
         self,
         target: Target,
-        prev_t1: np.ndarray | None,
-        prev_t2: np.ndarray | None,
+        p1: list[float] | None,
+        p2: list[float] | None,
         coarse: int = 32,
         tol: float = 1e-10,
     ) -> IKSolution:
@@ -266,24 +333,24 @@ class Platform:
         m = max(abs(target.heave), abs(target.roll) / 5.0, abs(target.pitch) / 5.0)  # [m]; cannot overflow
         if m > 10.0:  # 100 x (0.1 m or 0.5 rad)
             target = Target(*(v * (10.0 / m) for v in (target.heave, target.roll, target.pitch)))
-        if not self._reachable(home, prev_t1, prev_t2):
+        if not self._reachable(home, p1, p2):
             # Home itself is unreachable only for a geometry that should have failed validation.
             raise UnreachableError(0, "rod", float("nan"), 1.0, home)
         lo, hi = 0.0, 1.0
         # First unreachable point along the ray (the reachable set need not be star-shaped).
         for i in range(1, coarse + 1):
             s = i / coarse
-            if not self._reachable(target.scaled(s), prev_t1, prev_t2):
+            if not self._reachable(target, p1, p2, s):
                 hi = s
                 break
             lo = s
         while hi - lo > tol:
             mid = 0.5 * (lo + hi)
-            if self._reachable(target.scaled(mid), prev_t1, prev_t2):
+            if self._reachable(target, p1, p2, mid):
                 lo = mid
             else:
                 hi = mid
-        return self._inverse_exact(target.scaled(lo), prev_t1, prev_t2, requested, saturated=True)
+        return self._inverse_exact(target.scaled(lo), p1, p2, requested, saturated=True)
 
     def motor_jacobian(self, target: Target | tuple[float, float, float], eps: float = 1e-6) -> np.ndarray:
         """d(motor angles)/d(heave, roll, pitch) at ``target``, (3, 3) [rad/m, rad/rad, rad/rad].
@@ -307,16 +374,13 @@ class Platform:
         return J
 
     def reachable(self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike) -> np.ndarray:
-        """Vectorised reachability only (home branch, motor limits), (N,) bool.
+        """Vectorised reachability only (home branch, motor limits), (N,) bool
+        (:meth:`p3dof.model.batch.BatchClosedForm.reachable`).
 
         A lean form of :meth:`inverse_batch` for searches (the soft workspace limit): the same
         closed form, without knee angles, poses or reasons.
         """
-        with np.errstate(invalid="ignore", over="ignore"):
-            _, _, _, _, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
-            ratio, t1, _ = self._legs_batch(Cx, Cy, Cz)
-            ok = (np.abs(ratio) <= 1.0) & (np.abs(_wrap(t1)) <= self.geometry.motor_limit + LIMIT_TOLERANCE)
-        return np.asarray(ok[0] & ok[1] & ok[2])
+        return self._batch.reachable(heave, roll, pitch)
 
     def reachable_one(self, heave: float, roll: float, pitch: float) -> bool:
         """:meth:`reachable` for one pose, in plain floats (several times faster than a numpy batch
@@ -337,11 +401,11 @@ class Platform:
                 return False
         return True
 
-    # --------------------------------------------------------------------- batch inverse
     def inverse_batch(
         self, heave: ArrayLike, roll: ArrayLike, pitch: ArrayLike, *, knees: bool = True
     ) -> BatchIKSolution:
-        """Vectorised closed-form IK over N poses (home branch), no exception per pose.
+        """Vectorised closed-form IK over N poses (home branch), no exception per pose
+        (:mod:`p3dof.model.batch`).
 
         Args:
             heave: (N,) [m]; roll, pitch: (N,) [rad] (scalars broadcast).
@@ -352,45 +416,7 @@ class Platform:
             A :class:`BatchIKSolution`; non-finite inputs are marked unreachable with reason
             ``"nonfinite"``.
         """
-        g = self.geometry
-        lim = g.motor_limit
-        with np.errstate(invalid="ignore", over="ignore"):
-            # Only the home branch is returned, so only it is computed.
-            x, y, z, yaw, Cx, Cy, Cz = self._plate_batch(heave, roll, pitch)
-            ratio, a1, din = self._legs_batch(Cx, Cy, Cz)
-            t2 = _wrap(np.arctan2(Cz - g.l1 * np.sin(a1), din - g.l1 * np.cos(a1)) - a1) if knees else None
-            t1 = _wrap(a1)
-            rod_bad = ~(np.abs(ratio) <= 1.0)
-            lim_bad = ~rod_bad & ~(np.abs(t1) <= lim + LIMIT_TOLERANCE)
-        N = t1.shape[1]
-        rod_any = rod_bad[0] | rod_bad[1] | rod_bad[2]
-        lim_any = lim_bad[0] | lim_bad[1] | lim_bad[2]
-        nonfinite = ~(np.isfinite(x) & np.isfinite(z))  # a non-finite input reaches x (angles) or z (heave)
-        notok = rod_any | lim_any | nonfinite
-        reason = np.full(N, "", dtype="<U11")
-        leg = np.zeros(N, dtype=int)
-        np.clip(t1, -lim, lim, out=t1)
-        if notok.any():
-            # Report the first failing leg; rod failures take precedence over limit failures.
-            for bad, anyb, name in ((lim_bad, lim_any, "motor_limit"), (rod_bad, rod_any, "rod")):
-                reason[anyb] = name
-                np.copyto(leg, np.where(bad[0], 1, np.where(bad[1], 2, 3)), where=anyb)
-            reason[nonfinite] = "nonfinite"
-            leg[nonfinite] = 0
-            for arr in (t1, t2, x, y, z, yaw):
-                if arr is not None:
-                    np.copyto(arr, np.nan, where=notok)
-        return BatchIKSolution(
-            motor_angles=np.ascontiguousarray(t1.T),
-            knee_angles=None if t2 is None else np.ascontiguousarray(t2.T),
-            x=x,
-            y=y,
-            z=z,
-            yaw=yaw,
-            reachable=~notok,
-            reason=reason,
-            leg=leg,
-        )
+        return self._batch.inverse(heave, roll, pitch, knees=knees)
 
     # --------------------------------------------------------------------------- forward
     def leg_points(self, motor_angles: ArrayLike, knee_angles: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -413,20 +439,24 @@ class Platform:
         """
         m = np.asarray(motor_angles, float).tolist()
         k = np.asarray(knee_angles, float).tolist()
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(plate_rotation, float).tolist()
+        return np.array(self._misalignment_floats(m, k, np.asarray(plate_rotation, float).tolist()))
+
+    def _misalignment_floats(self, m: list[float], k: list[float], R: list[list[float]]) -> list[float]:
+        """:meth:`rod_end_misalignment` on plain floats (R: the rotation's rows)."""
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
         e0 = self.geometry.home_knee_angle
         tr = r00 + r11 + r22
         out = []
         # M_n = I + sin(d) K + (1 - cos(d)) K^2 (Rodrigues) with K = [v]x, v = (vx, vy, 0):
         # tr(K R) = vy (r20 - r02) + vx (r12 - r21), tr(K^2 R) = v'Rv - |v|^2 tr(R)
-        for n in range(3):
-            vx, vy = self._vxy[n]
-            d = e0 - (m[n] + k[n])
+        sin, cos, acos = math.sin, math.cos, math.acos
+        for (vx, vy), mn, kn in zip(self._vxy, m, k):
+            d = e0 - (mn + kn)
             tk = vy * (r20 - r02) + vx * (r12 - r21)
             tk2 = vx * vx * r00 + vx * vy * (r01 + r10) + vy * vy * r11 - (vx * vx + vy * vy) * tr
-            c = (tr + math.sin(d) * tk + (1.0 - math.cos(d)) * tk2 - 1.0) / 2.0
-            out.append(math.acos(min(1.0, max(-1.0, c))))
-        return np.array(out)
+            c = (tr + sin(d) * tk + (1.0 - cos(d)) * tk2 - 1.0) / 2.0
+            out.append(acos(min(1.0, max(-1.0, c))))
+        return out
 
     def forward(
         self,

@@ -172,10 +172,10 @@ def evaluate_candidate(
 
 # ------------------------------------------------------------ many candidates at once (issue 27)
 class _Candidates:
-    """The closed form over candidates x poses: the operations of :meth:`Platform._plate_batch`,
-    :meth:`Platform._legs_batch`, :meth:`Platform.reachable` and :meth:`Platform.inverse_batch`
-    (``knees=False``) with the geometry as arrays, legs-major (3, C, P), so one numpy call serves a
-    chunk of candidates (the per-candidate code, :func:`evaluate_candidate`, is the reference the
+    """The closed form over candidates x poses: the operations of
+    :class:`p3dof.model.batch.BatchClosedForm` (``plate``, ``legs``, ``reachable``, and ``inverse``
+    with ``knees=False``) with the geometry as arrays, legs-major (3, C, P), so one numpy call serves
+    a chunk of candidates (the per-candidate code, :func:`evaluate_candidate`, is the reference the
     tests compare with)."""
 
     def __init__(self, x: np.ndarray) -> None:

@@ -9,7 +9,6 @@ all three give the same mask (``tests/solvers/test_fast_paths.py`` checks them a
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -65,7 +64,7 @@ def pareto_front(values: np.ndarray, senses: Sequence[int], block: int = 512) ->
     return front
 
 
-_KERNEL: list[Any] = []
+_KERNEL: list[Callable[[np.ndarray], np.ndarray] | None] = []
 
 
 def _compiled_front() -> Callable[[np.ndarray], np.ndarray] | None:
@@ -108,7 +107,7 @@ def _compiled_front() -> Callable[[np.ndarray], np.ndarray] | None:
                 return keep[:nf]
 
             _KERNEL.append(numba.njit(cache=False, nogil=True)(front_sorted))
-    return _KERNEL[0]  # type: ignore[no-any-return]
+    return _KERNEL[0]
 
 
 def _sieve(v: np.ndarray, passes: int = 64) -> np.ndarray:

@@ -158,7 +158,7 @@ def pose_report(platform: Platform, target: Target, previous: IKSolution | None 
     """The explorer's report of ``target`` on ``platform`` (see :class:`PoseReport`).
 
     Every leg is judged, not only the first that fails (as :class:`p3dof.UnreachableError` says): the
-    closed form's two steps (:meth:`Platform._plate_batch`, then :meth:`Platform._legs_batch`) are
+    closed form's two steps (:meth:`p3dof.model.batch.BatchClosedForm.plate`, then ``legs``) are
     run once on the target and read per leg, with the same tests as :meth:`Platform.inverse_batch`.
 
     Raises:
@@ -166,8 +166,8 @@ def pose_report(platform: Platform, target: Target, previous: IKSolution | None 
     """
     g = platform.geometry
     with np.errstate(invalid="ignore", over="ignore"):
-        x, y, z, yaw, Cx, Cy, Cz = platform._plate_batch(target.heave, target.roll, target.pitch)
-        ratio, t1, _ = platform._legs_batch(Cx, Cy, Cz)
+        x, y, z, yaw, Cx, Cy, Cz = platform._batch.plate(target.heave, target.roll, target.pitch)
+        ratio, t1, _ = platform._batch.legs(Cx, Cy, Cz)
     t1 = np.angle(np.exp(1j * t1[:, 0]))  # wrapped to (-pi, pi]
     legs = []
     for n in range(3):

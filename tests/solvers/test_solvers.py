@@ -190,6 +190,20 @@ def test_passive_joint_ranges_reported(name):
     assert ei.value.joint.startswith("rod_end")
 
 
+def test_passive_policy_and_fallback_are_enums_equal_to_their_strings():
+    """``passive=`` takes a :class:`solvers.PassivePolicy` or its string; ``Result.fallback`` is a
+    :class:`solvers.Fallback` that still compares equal to ``""``, ``"shortened"``, ``"held"``."""
+    assert solvers.create("closed-form", passive="warn").passive is solvers.PassivePolicy.WARN
+    assert solvers.create("closed-form", passive=solvers.PassivePolicy.RAISE).passive is solvers.PassivePolicy.RAISE
+    assert solvers.create("closed-form", strict_passive=True).passive is solvers.PassivePolicy.RAISE
+    for bad in ("Reject", "", 3, None):
+        with pytest.raises(p3dof.InvalidOptionError, match="passive.*reject, warn, raise"):
+            solvers.create("closed-form", passive=bad)
+    r = solver("closed-form").step(p3dof.Target(0.01, 0.0, 0.0), 0.01)
+    assert r.fallback is solvers.Fallback.NONE and r.fallback == "" and str(r.fallback) == ""
+    assert solvers.Fallback("held") is solvers.Fallback.HELD and f"{solvers.Fallback.SHORTENED}" == "shortened"
+
+
 def test_previous_warm_start():
     s = solver("newton")
     a = s.solve(p3dof.Target(0.01, 0.05, 0.0))

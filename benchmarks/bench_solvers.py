@@ -1,6 +1,8 @@
 """Solver comparison benchmark: step time, full-solve time and accuracy against the closed form.
 
-Run ``python -m solvers.benchmark [--steps N]``. Prints figures; asserts nothing.
+Run ``python benchmarks/bench_solvers.py [--steps N]`` (``make bench``). Prints figures; asserts nothing.
+Beside ``p3dof bench`` (the comparison users read) it reports the backend part of a step alone
+(``Result.solve_time``); it is a developer script, not shipped in the wheel.
 
 * step: a 100 Hz tick on a smooth trajectory of heave, roll and pitch inside the workspace; the wall
   time of ``Solver.step`` (backend work + safety layer + loop projection + result evaluation), and
