@@ -5,6 +5,7 @@ over many random states. Timings are printed by ``p3dof bench``, never asserted 
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -46,6 +47,93 @@ def test_forward_equals_the_numpy_reference(m, dk, warm):
     np.testing.assert_allclose(got.ball_points, ref.ball_points, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(got.motor_angles, ref.motor_angles)
     assert got.residual <= 1e-12
+
+
+@given(
+    h=st.floats(-0.06, 0.06),
+    r=st.floats(-0.3, 0.3),
+    p=st.floats(-0.3, 0.3),
+    prev=st.sampled_from(["none", "motors", "near", "random"]),
+    seed=st.integers(0, 2**32 - 1),
+)
+@settings(max_examples=300, deadline=None)
+def test_fused_closed_form_equals_the_reference_bit_for_bit(h, r, p, prev, seed):
+    """Platform.inverse's fused plain-float closed form (one branch per leg where the other cannot
+    be nearer) against the reference through _solve_scalar (both branches, then the choice): the
+    same motor and knee angles, ball points, pose and branches bit for bit, the same errors."""
+    rng = np.random.default_rng(seed)
+    t = p3dof.Target(h, r, p)
+    home = PLATFORM.inverse_batch(h, r, p)
+    p1 = p2 = None
+    if prev == "motors":
+        p1 = rng.uniform(-1.5, 1.5, 3).tolist()
+    elif prev == "random":
+        p1, p2 = rng.uniform(-1.5, 1.5, 3).tolist(), rng.uniform(-3.0, 3.0, 3).tolist()
+    elif prev == "near" and home.reachable[0]:  # a real-time loop: the last state is close
+        p1 = (home.motor_angles[0] + rng.normal(0.0, 0.02, 3)).tolist()
+        p2 = (home.knee_angles[0] + rng.normal(0.0, 0.02, 3)).tolist()
+    try:
+        ref = PLATFORM._inverse_reference(t, p1, p2, t)
+    except p3dof.UnreachableError as e:
+        with pytest.raises(p3dof.UnreachableError) as ei:
+            PLATFORM._inverse_exact(t, p1, p2, t)
+        assert str(ei.value) == str(e)
+        return
+    got = PLATFORM._inverse_exact(t, p1, p2, t)
+    np.testing.assert_array_equal(got.motor_angles, ref.motor_angles)
+    np.testing.assert_array_equal(got.knee_angles, ref.knee_angles)
+    np.testing.assert_array_equal(got.ball_points, ref.ball_points)
+    assert got.pose == ref.pose and got.branches == ref.branches
+
+
+def test_fused_closed_form_compares_both_branches_where_the_other_may_be_nearer():
+    """A previous state between a leg's two branches, with knees that make the shortcut undecided,
+    or on the other branch: the fused path compares both, as the reference does (the other branch
+    needs +156 deg at home, beyond the limit: the same error)."""
+    t = p3dof.Target()
+    legs = PLATFORM._solve_scalar(0.0, 0.0, 0.0)[-1]  # per leg (t1 home, t1 alt, t2 home, t2 alt)
+    (h1, a1, k1, ka1), (h2, _, k2, _), (h3, _, k3, _) = legs
+    outcomes = set()
+    for w in (0.1, 0.3, 0.45, 0.499):
+        for p2 in (None, [k1, k2, k3], [ka1, k2, k3]):
+            p1 = [h1 + w * (a1 - h1), h2, h3]
+            try:
+                ref = PLATFORM._inverse_reference(t, p1, p2, t)
+            except p3dof.UnreachableError as e:
+                with pytest.raises(p3dof.UnreachableError, match=re.escape(str(e))):
+                    PLATFORM._inverse_exact(t, p1, p2, t)
+                outcomes.add("alt")
+                continue
+            got = PLATFORM._inverse_exact(t, p1, p2, t)
+            np.testing.assert_array_equal(got.motor_angles, ref.motor_angles)
+            np.testing.assert_array_equal(got.knee_angles, ref.knee_angles)
+            outcomes.add("home")
+    assert outcomes == {"home", "alt"}
+    p1 = [a1, h2, h3]
+    with pytest.raises(p3dof.UnreachableError) as e_ref:
+        PLATFORM._inverse_reference(t, p1, None, t)
+    with pytest.raises(p3dof.UnreachableError) as e_got:
+        PLATFORM._inverse_exact(t, p1, None, t)
+    assert str(e_got.value) == str(e_ref.value) and "motor limit" in str(e_got.value)
+    assert PLATFORM.inverse(p3dof.Target(0.5, 0.0, 0.0), saturate=True).saturated  # bisection, fused path
+
+
+def test_plain_float_joint_vector_equals_joint_configuration():
+    """The closed form's step builds q in plain floats: the same as joint_configuration to 1e-12."""
+    from p3dof.engines.base import joint_configuration
+    from solvers.closed_form import _rotation
+
+    s = solvers.create("closed-form")
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        sol = PLATFORM.inverse_batch(*rng.uniform([-0.04, -0.2, -0.2], [0.04, 0.2, 0.2]))
+        if not sol.reachable[0]:
+            continue
+        m, k = sol.motor_angles[0], sol.knee_angles[0]
+        pose = PLATFORM.inverse(p3dof.Target(sol.z[0] - PLATFORM.home_height, 0.0, 0.0)).pose
+        R = _rotation(pose.roll + rng.normal(0, 0.1), pose.pitch + rng.normal(0, 0.1), sol.yaw[0])
+        want = joint_configuration(PLATFORM.geometry, m, k, np.array(R))
+        np.testing.assert_allclose(s._joints(m.tolist(), k.tolist(), R), want, rtol=0, atol=1e-12)
 
 
 def test_forward_bad_input_is_still_a_clear_error():

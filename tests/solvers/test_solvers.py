@@ -197,7 +197,7 @@ def test_passive_policy_and_fallback_are_enums_equal_to_their_strings():
     assert solvers.create("closed-form", passive=solvers.PassivePolicy.RAISE).passive is solvers.PassivePolicy.RAISE
     assert solvers.create("closed-form", strict_passive=True).passive is solvers.PassivePolicy.RAISE
     for bad in ("Reject", "", 3, None):
-        with pytest.raises(p3dof.InvalidOptionError, match="passive.*reject, warn, raise"):
+        with pytest.raises(p3dof.InvalidOptionError, match=r"passive.*reject, warn, raise"):
             solvers.create("closed-form", passive=bad)
     r = solver("closed-form").step(p3dof.Target(0.01, 0.0, 0.0), 0.01)
     assert r.fallback is solvers.Fallback.NONE and r.fallback == "" and str(r.fallback) == ""
