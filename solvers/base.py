@@ -147,6 +147,7 @@ class Solver(abc.ABC):
         self._q = self._referee.home_configuration()
         self._v = np.zeros(3)  # last motor velocity [rad/s]
         self._passive_cache: dict[bytes, list[PassiveViolation]] = {}
+        self._evaluated: tuple[bytes, Pose, np.ndarray] | None = None  # the last q evaluated
         self._setup()
         self.reset()
 
@@ -446,6 +447,17 @@ class Solver(abc.ABC):
         roll, pitch, _ = euler_zyx(T[:3, :3])
         return np.array([T[2, 3] - self.platform.home_height - target.heave, roll - target.roll, pitch - target.pitch])
 
+    def _evaluate(self, q: np.ndarray, key: bytes | None = None) -> tuple[Pose, np.ndarray]:
+        """The referee's plate pose and closure residual of q, memoised for the last q (a step's
+        passive check and its result evaluate the same state: one kinematics pass, not two)."""
+        key = q.tobytes() if key is None else key
+        hit = self._evaluated
+        if hit is not None and hit[0] == key:
+            return hit[1], hit[2]
+        pose, res = self._referee.evaluate(q)
+        self._evaluated = (key, pose, res)
+        return pose, res
+
     def _passive_violations(self, q: np.ndarray, pose: Pose | None = None) -> list[PassiveViolation]:
         """Passive joints of q outside their ranges (memoised for the last two q: a step checks its
         result and then reports it)."""
@@ -454,7 +466,7 @@ class Solver(abc.ABC):
         if hit is not None:
             return hit
         if pose is None:
-            pose = self._referee.plate_pose(q)
+            pose = self._evaluate(q, key)[0]
         out = []
         k = q[KNEE_Q]
         mis = self.platform.rod_end_misalignment(q[MOTOR_Q], k, pose.rotation)
@@ -477,7 +489,7 @@ class Solver(abc.ABC):
         note: Fallback = Fallback.NONE,
     ) -> Result:
         q = self._q.copy()
-        pose, res = self._referee.evaluate(q)
+        pose, res = self._evaluate(q)
         err = np.array([pose.heave - target.heave, pose.roll - target.roll, pose.pitch - target.pitch])
         closure = float(np.max(np.abs(res)))
         passive = self._passive_violations(q, pose)

@@ -134,7 +134,7 @@ class PinocchioQPSolver(Solver):
             raise QPError(
                 "osqp", "non-finite QP data (the state or the target is not finite, or the legs are singular)"
             )
-        lb, ub = np.r_[lo, lp], np.r_[hi, up]
+        lb, ub = np.concatenate((lo, lp)), np.concatenate((hi, up))
         # The unconstrained optimum, exactly (3x3): when it satisfies every bound it is the QP's
         # optimum (KKT with no active constraint) and OSQP is not needed; otherwise OSQP solves it.
         dm = np.linalg.solve(H, -c)
