@@ -41,7 +41,8 @@ class ClosedFormSolver(Solver):
     solution within the rate limits and closes the loops with the paper's Newton FK.
 
     Fast path: when the exact solution is within this step's bounds (the common case in a
-    real-time loop), the result is built from the closed form itself — every check kept: the
+    real-time loop), the result is built from the closed form itself, in plain floats (the fused
+    closed form of :class:`p3dof.Platform`, no solution objects) — every check kept: the
     limits and the rate, the passive joints (knees and rod ends), and the loop closure, checked
     independently as the distance between each leg's C_n (from the motor and knee angles) and the
     plate's C_n — instead of the generic safety layer's engine evaluation. Rate-limited steps

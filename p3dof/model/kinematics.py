@@ -50,15 +50,13 @@ class Platform:
         self.geometry = geometry if geometry is not None else TABLE_I
         g = self.geometry
         a = np.asarray(g.azimuths)
-        self._u = np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)  # radial unit (3,3)
-        self._v = np.stack([-np.sin(a), np.cos(a), np.zeros(3)], axis=1)  # leg-plane normal
-        self._c = g.plate_points()  # C_n in P
-        self._A = g.motor_points()
+        u = np.stack([np.cos(a), np.sin(a)], axis=1)  # radial unit (x, y)
+        c = g.plate_points()  # C_n in P
         self.home_height = g.home_height
         self._home_knee = np.full(3, g.home_knee_angle)
-        self._uxy = [(float(self._u[n, 0]), float(self._u[n, 1])) for n in range(3)]
-        self._vxy = [(float(self._v[n, 0]), float(self._v[n, 1])) for n in range(3)]
-        self._cxy = [(float(self._c[n, 0]), float(self._c[n, 1])) for n in range(3)]
+        self._uxy = [(float(u[n, 0]), float(u[n, 1])) for n in range(3)]
+        self._vxy = [(-float(np.sin(a[n])), float(np.cos(a[n]))) for n in range(3)]  # leg-plane normal
+        self._cxy = [(float(c[n, 0]), float(c[n, 1])) for n in range(3)]
         self._cu = list(zip(self._cxy, self._uxy))
         self._legc = tuple((cx, cy, ux, uy) for (cx, cy), (ux, uy) in self._cu)  # per leg, for the fused path
         self._batch = BatchClosedForm(g)
