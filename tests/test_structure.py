@@ -168,10 +168,7 @@ from tests.architecture import LAYERS, MAX_LINES, cycles, folder_of, graph, upwa
 # cycles and sizes left from before the re-layout, each with the work that removes it (issue 23);
 # the tests fail on any other, and on an entry here that no longer occurs
 KNOWN_CYCLES: list[list[str]] = []
-KNOWN_LARGE = {
-    "p3dof.model.kinematics",
-    "p3dof.sizing.design",
-}
+KNOWN_LARGE: set[str] = set()
 
 
 def test_every_folder_has_a_layer():
