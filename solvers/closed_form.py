@@ -110,7 +110,7 @@ class ClosedFormSolver(Solver):
             and abs(a1) <= lim
             and abs(a2) <= lim
         ):
-            clamped = self._clamped_step(t, dt, np.array(ml), self._q[MOTOR_Q], t0)
+            clamped = self._clamped_step(t, dt, ml, m0l, t0)
             return clamped if clamped is not None else super().step(target, dt)
         lo_k, hi_k = self.knee_range
         R = _rotation(pose.roll, pose.pitch, pose.yaw)
@@ -174,7 +174,7 @@ class ClosedFormSolver(Solver):
         v = (*m, *k, ball_z, ball_y, ball_x)
         return np.array([v[i] for i in _Q_FROM])
 
-    def _clamped_step(self, t: Target, dt: float, m_ik: np.ndarray, m0: np.ndarray, t0: float) -> Result | None:
+    def _clamped_step(self, t: Target, dt: float, m_ik: list[float], m0: list[float], t0: float) -> Result | None:
         """The rate-limited step (jumping targets) without the generic layer's engine work, or None
         where the generic path must decide (a shortened or held step, a passive joint out of range,
         no assembly): the same clamp (:meth:`p3dof.model.limits.MotorLimits.clamp`), the pose of the
@@ -182,9 +182,9 @@ class ClosedFormSolver(Solver):
         warm-started from the current knees (one or two corrections), the passive-joint checks, and
         the loop closure checked independently (each leg's C_n against the plate's p + R c_n). The
         result equals the generic step's (``tests/solvers/test_fast_paths.py``)."""
-        c = self.limits.clamp(m_ik, m0, dt, self._v)
-        m = c.angles
-        ml = m.tolist()
+        # the one clamp (MotorLimits.clamp), on plain floats: without an acceleration limit (this path
+        # runs only then) the velocity does not enter it
+        ml, rate_held = self.limits.clamp_floats(m_ik, m0, dt)
         plat = self.platform
         if not all(abs(x) <= plat.geometry.motor_limit + LIMIT_TOLERANCE for x in ml):
             return None  # limits wider than the geometry's: the generic path decides
@@ -209,7 +209,7 @@ class ClosedFormSolver(Solver):
         if not np.isfinite(q).all():
             return None
         elapsed = time.perf_counter() - t0
-        self._v = (m - m0) / dt
+        self._v = np.array([(a - b) / dt for a, b in zip(ml, m0)])
         self._q = q
         self._exact = q
         e = (pose.heave - t.heave, pose.roll - t.roll, pose.pitch - t.pitch)
@@ -217,14 +217,14 @@ class ClosedFormSolver(Solver):
         for n in range(3):
             if abs(ml[n]) >= self.limits.position:
                 limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
-            if c.rate[n]:
+            if rate_held[n]:
                 limited.append(ActiveLimit(n + 1, LimitKind.RATE))
         converged = max(abs(x) for x in e) <= self.tol and math.hypot(*e) <= self.tol
         warnings: tuple[str, ...] = ()
         if not converged and any(a.kind == LimitKind.POSITION for a in limited):
             warnings = ("target out of reach: saturated at the motor limits",)
         return Result(
-            motor_angles=m.copy(),
+            motor_angles=np.array(ml),
             q=q.copy(),
             joint_names=self.joint_names,
             converged=converged,

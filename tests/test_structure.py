@@ -89,6 +89,21 @@ def test_clamp_invariants_are_exact(a, prev, dt, rate, accel, v):
         np.testing.assert_array_equal(out[inside], np.array(a)[inside])  # untouched when inside
 
 
+@given(
+    a=st.lists(st.one_of(st.floats(-10, 10), st.sampled_from([math.nan, math.inf, -math.inf])), min_size=3, max_size=3),
+    prev=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+    dt=st.floats(1e-6, 5.0),
+    rate=st.floats(1e-3, 50.0),
+)
+def test_the_plain_float_clamp_is_the_clamp(a, prev, dt, rate):
+    """The solvers' fast paths clamp plain floats (no arrays): the same commands and rate flags as
+    the one clamp, bit for bit (no acceleration limit: there the fast paths do not run)."""
+    lim = MotorLimits(math.pi / 4, rate)
+    out, held = lim.clamp_floats(a, prev, dt)
+    c = lim.clamp(np.array(a), np.array(prev), dt)
+    assert out == c.angles.tolist() and held == c.rate.tolist()
+
+
 def test_clamp_flags_which_limit_acted():
     lim = MotorLimits(0.5, 1.0)
     c = lim.clamp([2.0, 0.001, -0.3], [0.49, 0.0, 0.0], 0.1)

@@ -175,24 +175,44 @@ class MotorLimits:
             braking = braking and self.accel is not None and vel is not None and dt != math.inf
             for i in range(n):
                 x = a[i] if math.isfinite(a[i]) else prev[i]
-                if braking:
-                    assert vel is not None and self.accel is not None
-                    lo, hi = self._bounds_scalar(prev[i], dt, None)  # position and rate
-                    y = self._accelerate(x, prev[i], vel[i], dt, self.accel)
-                    y = min(hi, max(lo, y))
-                else:
-                    lo, hi = self._bounds_scalar(prev[i], dt, None if vel is None else vel[i])
-                    y = min(hi, max(lo, x))
-                if dt != math.inf:
-                    # exact invariant: step back one ulp where rounding put y beyond prev +- s (a
-                    # previous command outside tightened limits is the only case where the position
-                    # limit wins over the rate limit)
-                    for _ in range(4):
-                        if abs(y - prev[i]) <= s:
-                            break
-                        y = math.nextafter(y, prev[i])
-                    rate[i] = abs(y - prev[i]) >= s * (1.0 - 1e-9)
+                y, rate[i] = self._clamp_one(x, prev[i], dt, s, None if vel is None else vel[i], braking)
                 out[i] = y
                 pos[i] = abs(y) >= p
                 acc[i] = y != x and not rate[i] and not pos[i]
         return Clamped(np.array(out), np.array(pos), np.array(rate), np.array(acc))
+
+    def _clamp_one(
+        self, x: float, prev: float, dt: float, s: float, v: float | None, braking: bool
+    ) -> tuple[float, bool]:
+        """One motor of :meth:`clamp` (``x`` finite, ``s = rate * dt``): the command and whether the
+        rate limit acted."""
+        if braking:
+            assert v is not None and self.accel is not None
+            lo, hi = self._bounds_scalar(prev, dt, None)  # position and rate
+            y = min(hi, max(lo, self._accelerate(x, prev, v, dt, self.accel)))
+        else:
+            lo, hi = self._bounds_scalar(prev, dt, v)
+            y = min(hi, max(lo, x))
+        if dt == math.inf:
+            return y, False
+        # exact invariant: step back one ulp where rounding put y beyond prev +- s (a previous
+        # command outside tightened limits is the only case where the position limit wins over the
+        # rate limit)
+        for _ in range(4):
+            if abs(y - prev) <= s:
+                break
+            y = math.nextafter(y, prev)
+        return y, abs(y - prev) >= s * (1.0 - 1e-9)
+
+    def clamp_floats(self, angles: list[float], previous: list[float], dt: float) -> tuple[list[float], list[bool]]:
+        """:meth:`clamp` of finite plain floats without a velocity (no acceleration bound acts): the
+        commands and which motors the rate limit held; the same arithmetic, for the solvers' real-time
+        fast paths (no arrays made)."""
+        s = self.rate * dt
+        out = []
+        rate = []
+        for x, prev in zip(angles, previous):
+            y, r = self._clamp_one(x if math.isfinite(x) else prev, prev, dt, s, None, False)
+            out.append(y)
+            rate.append(r)
+        return out, rate
