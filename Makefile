@@ -5,7 +5,8 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 SRC    := p3dof solvers tests benchmarks examples
 
-.PHONY: demo test test-slow lint typecheck docs notebooks bench notebooks-strip firmware clean \
+PHONY_FAST := test-fast
+.PHONY: demo test test-fast test-slow lint typecheck docs notebooks bench notebooks-strip firmware clean \
         ik workspace scene emulate
 
 $(STAMP): pyproject.toml
@@ -26,6 +27,11 @@ test: $(STAMP)
 	$(VENV)/bin/mypy
 	$(VENV)/bin/sphinx-build -E -q -W --keep-going -b html docs docs/_build/html
 	$(PY) -m pytest -m "not slow" -q -n auto
+
+## test-fast: the unit tests of the library (no processes, browsers, firmware or live loops;
+## tests/conftest.py sorts them): under a minute
+test-fast: $(STAMP)
+	$(PY) -m pytest -m "not slow and not e2e" -q -n auto
 
 ## test-slow: the long suites (fresh-venv install of the wheel with all dependencies, soak runs)
 test-slow: $(STAMP)
