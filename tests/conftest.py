@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -43,7 +45,7 @@ def pytest_collection_modifyitems(config, items):
         path = str(getattr(item, "path", item.fspath))
         if path not in _module_is_e2e:
             try:
-                src = open(path, encoding="utf-8").read()
+                src = Path(path).read_text(encoding="utf-8")
             except OSError:
                 src = ""
             _module_is_e2e[path] = any(s in src for s in _E2E_SIGNS)
