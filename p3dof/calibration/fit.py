@@ -196,7 +196,12 @@ def calibrate(
             raise CalibrationError(f"{name} must be a positive number, got {v!r}")
     if heave_datum not in ("design", "free"):
         raise CalibrationError(f"heave_datum must be 'design' or 'free', got {heave_datum!r}")
-    free = free_parameters(fit, heave_datum == "free" and measurements.heave is not None)
+    if heave_datum == "free" and measurements.heave is None:
+        raise CalibrationError(
+            "heave_datum 'free' fits the zero of the heave readings, but these measurements have none "
+            "(no heave_mm column): leave it at 'design', or measure the heights too"
+        )
+    free = free_parameters(fit, heave_datum == "free")
     legs0 = rig.legs if rig.legs is not None else LegGeometry.from_design(rig.geometry)
     cols = measurements.columns
     model = Model(legs0, measurements.crank, measurements.heave is not None, math.radians(sigma_deg), sigma_mm * 1e-3)

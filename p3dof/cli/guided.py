@@ -129,6 +129,8 @@ def cmd_device_calibrate(args: argparse.Namespace) -> int:
     check_output_file(args.out)
     if args.save:
         check_output_file(args.save)
+    if args.heave_datum == "free" and not args.heave:  # before any pose is measured
+        raise InvalidInputError("--heave-datum", "free", "fits the zero of the heights: measure them too (--heave)")
     poses = select_poses(
         rig, args.poses, fit=args.fit, heave=args.heave, sigma_deg=args.sigma_deg, sigma_mm=args.sigma_mm
     )

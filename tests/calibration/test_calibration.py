@@ -445,3 +445,14 @@ def test_repeated_poses_are_not_more_poses_and_noise_free_readings_keep_the_stat
     std = np.array([res.parameter(f"zero{n}").std for n in (1, 2, 3)])
     assert res.sigma < 0.01 and np.all(std > 1e-3), (res.sigma, std)  # deg: a 0.05 deg level's worth
     assert np.abs(np.degrees(res.crank_errors - e)).max() < 1e-6
+
+
+def test_a_free_heave_datum_without_heights_is_refused(rig, poses12):
+    """--heave-datum free asks for the zero of the heave readings: without readings it is an error
+    that says so, not silently the design datum."""
+    built = LegGeometry.from_design(rig.geometry)
+    m = simulate(poses12, np.radians([1.0, -1.0, 0.5]), built, np.random.default_rng(1), sigma_deg=0.05)
+    m = Measurements(m.crank, m.roll, m.pitch, None)
+    with pytest.raises(CalibrationError, match="no heave_mm column"):
+        calibrate(rig, m, heave_datum="free")
+    assert calibrate(rig, m).rank >= 2  # the design datum: fits as before
