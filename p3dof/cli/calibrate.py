@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from p3dof.cli._common import EXIT_OK, add_rig_arg, integer, positive, rig_from_args, say
+from p3dof.cli._common import EXIT_OK, add_rig_arg, integer, positive, ranged, rig_from_args, say
 from p3dof.exceptions import InvalidInputError
 
 
@@ -141,9 +141,19 @@ def add_parsers(sub: Any) -> None:
         help="offsets: the three crank zero offsets (default); geometry: also every leg's R, r, l1, l2 and azimuths",
     )
     p.add_argument(
-        "--sigma-deg", type=positive, default=0.05, metavar="DEG", help="precision of a roll/pitch reading (0.05)"
+        "--sigma-deg",
+        type=ranged(1e-6, 45.0, "deg"),
+        default=0.05,
+        metavar="DEG",
+        help="precision of a roll/pitch reading (0.05)",
     )
-    p.add_argument("--sigma-mm", type=positive, default=0.5, metavar="MM", help="precision of a heave reading (0.5)")
+    p.add_argument(
+        "--sigma-mm",
+        type=ranged(1e-6, 1000.0, "mm"),
+        default=0.5,
+        metavar="MM",
+        help="precision of a heave reading (0.5)",
+    )
     p.add_argument(
         "--max-std",
         type=positive,

@@ -261,9 +261,19 @@ def add_device_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--min-readings", type=integer(1, 100000), default=3, help=argparse.SUPPRESS)
     g.add_argument("--fit", choices=("offsets", "geometry"), default="offsets", help="calibrate: what to fit (offsets)")
     g.add_argument(
-        "--sigma-deg", type=positive, default=0.05, metavar="DEG", help="calibrate: roll/pitch precision (0.05)"
+        "--sigma-deg",
+        type=ranged(1e-6, 45.0, "deg"),
+        default=0.05,
+        metavar="DEG",
+        help="calibrate: roll/pitch precision (0.05)",
     )
-    g.add_argument("--sigma-mm", type=positive, default=0.5, metavar="MM", help="calibrate: heave precision (0.5)")
+    g.add_argument(
+        "--sigma-mm",
+        type=ranged(1e-6, 1000.0, "mm"),
+        default=0.5,
+        metavar="MM",
+        help="calibrate: heave precision (0.5)",
+    )
     g.add_argument("--max-std", type=positive, default=0.5, metavar="X", help=argparse.SUPPRESS)
     g.add_argument(
         "--heave-datum",
