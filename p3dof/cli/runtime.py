@@ -285,7 +285,11 @@ def cmd_fake_game(args: argparse.Namespace) -> int:
         flush=True,
     )
     print(f"  p3dof run --source '{sender.url}'", flush=True)
-    return _serve(sender, args.duration, lambda: say(f"sent {sender.sent} packets"))
+    return _serve(
+        sender,
+        args.duration,
+        lambda: say(f"sent {sender.sent} packets" + (f", {sender.send_errors} not sent" if sender.send_errors else "")),
+    )
 
 
 def _serve(

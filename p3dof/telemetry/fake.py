@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from p3dof.exceptions import InvalidInputError
+from p3dof.telemetry.base import log
 from p3dof.telemetry.fake_ac import FakeUdpGame
 from p3dof.telemetry.generic import encode_generic, parse_layout
 from p3dof.telemetry.replay import SAMPLE_PATH, read_recording
@@ -315,17 +316,27 @@ class FakeUdpSender(FakeUdpGame):
             self._encode = self.game.encoder()  # one per sender: the world-frame games keep state
         self.host = host
         self.port = self.game.port if port is None else port
+        if not (isinstance(self.port, int) and 1 <= self.port <= 65535):
+            raise InvalidInputError("port", self.port, "must be in 1..65535 (the port the game's receiver listens on)")
+        try:  # where to: resolved once, the socket of that family (an IPv6 host needs an IPv6 socket)
+            family, _, _, _, addr = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)[0]
+            self._addr: tuple[str, int] | tuple[str, int, int, int] = addr  # type: ignore[assignment]
+        except (OSError, UnicodeError) as e:
+            raise InvalidInputError("host", host, f"cannot resolve it: {e}") from None
         self.rate = rate
         self.samples = samples if samples is not None else read_recording(SAMPLE_PATH)[0]
         self.garbage_every = garbage_every
         self.sent = 0
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.send_errors = 0
+        """Packets the system refused to send (no route, unreachable; the first is logged)."""
+        self.sock = socket.socket(family, socket.SOCK_DGRAM)
         super().__init__(f"fake-{game}")
 
     @property
     def url(self) -> str:
         """The ``--source`` URL that listens for this sender."""
-        base = f"{self.game.scheme}://{self.host}:{self.port}"
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        base = f"{self.game.scheme}://{host}:{self.port}"
         if self.game.name == "generic-udp":
             base += "?" + (self.layout or DEFAULT_GENERIC)
         return base
@@ -342,11 +353,17 @@ class FakeUdpSender(FakeUdpGame):
             try:
                 packets = self._encode(s)
                 for packet in packets if isinstance(packets, list) else [packets]:
-                    self.sock.sendto(packet, (self.host, self.port))
+                    self.sock.sendto(packet, self._addr)
                 if self.garbage_every and (i + 1) % self.garbage_every == 0:
-                    self.sock.sendto(b"\x00garbage\xff", (self.host, self.port))
-            except OSError:
-                pass  # nobody listening yet (ICMP port unreachable): keep sending, like a game
+                    self.sock.sendto(b"\x00garbage\xff", self._addr)
+                self.sent += 1
+            except ConnectionRefusedError:
+                self.sent += 1  # nobody listening yet (ICMP port unreachable): it left; keep sending, like a game
+            except OSError as e:  # no route, network unreachable: not sent, counted, said once
+                if not self.send_errors:
+                    log.warning(
+                        "fake %s: cannot send to %s:%d: %s", self.game.name, self.host, self.port, e.strerror or e
+                    )
+                self.send_errors += 1
             i += 1
-            self.sent += 1
             next_t = self._pace(next_t, self.rate)

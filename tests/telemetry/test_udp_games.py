@@ -419,3 +419,41 @@ def test_smc3_rig_settings_are_checked():
     rig = Rig.from_dict(base)
     assert rig.smc3.baud == 250000 and rig.smc3.pots == ((10, 1000), (100, 923), (100, 923))
     assert any(line.startswith("smc3: 250000 baud") for line in rig.describe())
+
+
+def test_a_fake_game_says_where_it_sends_and_refuses_what_it_cannot_send_to():
+    """An IPv6 host is bracketed in the URL it prints (a URL the source accepts), and the datagrams
+    reach that source; a port 0 or a host that does not resolve is one clear error, not a sender
+    that counts packets it never sent."""
+    import socket as _socket
+    import time as _time
+
+    from p3dof.exceptions import InvalidInputError
+    from p3dof.telemetry.fake import FakeUdpSender
+
+    with pytest.raises(InvalidInputError, match="port"):
+        FakeUdpSender("forza", "127.0.0.1", 0)
+    with pytest.raises(InvalidInputError, match="cannot resolve"):
+        FakeUdpSender("forza", "999.1.1.1", 5300)
+    try:
+        probe = _socket.socket(_socket.AF_INET6, _socket.SOCK_DGRAM)
+        probe.bind(("::1", 0))
+        port = probe.getsockname()[1]
+        probe.close()
+    except OSError:
+        pytest.skip("no IPv6 loopback on this machine")
+    sender = FakeUdpSender("forza", "::1", port, rate=100)
+    assert sender.url == f"forza://[::1]:{port}"
+    src = open_source(sender.url)
+    src.open()
+    sender.start()
+    try:
+        got = []
+        end = _time.monotonic() + 10
+        while not got and _time.monotonic() < end:
+            got = src.poll(0.0)
+            _time.sleep(0.02)
+    finally:
+        sender.stop()
+        src.close()
+    assert got and sender.sent > 0 and sender.send_errors == 0
