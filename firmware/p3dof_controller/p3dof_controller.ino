@@ -201,6 +201,10 @@ static void apply_speeds();
 
 static void handle(uint8_t type, uint8_t seq, const uint8_t *p, uint8_t len) {
   bool command = is_command(type);
+  if (type == T_HELLO) {  // a host (re)starts its session (a new connection without a reset): its SEQ
+    have_cmd = false;     // books start over, so its HELLO is not taken for a retransmission of the
+    have_expected = false;  // previous host's last command, nor its first frames for losses
+  }
   if (command && have_cmd && seq == cmd_seq && type == cmd_type) {  // a retransmission
     send_frame(cmd_reply_type, cmd_reply, cmd_reply_len);
     return;

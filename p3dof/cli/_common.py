@@ -74,9 +74,9 @@ def add_geometry_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def open_device(args: argparse.Namespace, enable: bool) -> tuple[Rig, Any]:
+def open_device(args: argparse.Namespace, enable: bool, configure: bool = True) -> tuple[Rig, Any]:
     """(rig, an open :class:`p3dof.driver.Device`) for the ``device`` commands: ``args.url`` or the
-    rig's ``[link] port``, ``args.baud`` if given."""
+    rig's ``[link] port``, ``args.baud`` if given; ``configure=False``: HELLO and status only."""
     from p3dof.driver import Device
     from p3dof.exceptions import P3dofError
 
@@ -84,7 +84,9 @@ def open_device(args: argparse.Namespace, enable: bool) -> tuple[Rig, Any]:
     url = args.url or rig.link.port
     if not url:
         raise P3dofError("no device URL: give one (e.g. /dev/ttyACM0, COM3) or set [link] port in the rig file (--rig)")
-    dev = Device.from_rig(rig, url, enable=enable, **({"baudrate": args.baud} if args.baud else {}))
+    dev = Device.from_rig(
+        rig, url, enable=enable, configure=configure, **({"baudrate": args.baud} if args.baud else {})
+    )
     dev.open()
     return rig, dev
 

@@ -182,7 +182,7 @@ def cmd_device(args: argparse.Namespace) -> int:
         )
     if args.action == "set-zero" and rig.path is None:
         raise P3dofError("set-zero writes the offsets into a rig file: give --rig FILE")
-    rig, dev = open_device(args, enable=args.action in ("jog", "home", "level"))
+    rig, dev = open_device(args, enable=args.action in ("jog", "home", "level"), configure=args.action != "status")
     rc = 0
     try:
         rc = _device_action(dev, rig, args)
@@ -284,6 +284,9 @@ def _device_action(dev: Any, rig: Any, args: argparse.Namespace) -> int:
     else:
         dev.request_status()
         _print_status(dev.url, dev.report(), args.json)
+        problem = dev.config_problem()
+        if problem:
+            say(f"configuration mismatch: {problem}")
     return rc
 
 

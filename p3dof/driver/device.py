@@ -103,6 +103,7 @@ class Device(Link):
         retry_interval: float = 0.2,
         homing: Homing | None = None,
         watchdog: float | None = None,
+        configure: bool = True,
     ) -> None:
         super().__init__(
             url,
@@ -139,6 +140,10 @@ class Device(Link):
             watchdog_ms,
         )
         self.want_enabled = enable
+        self.configure_on_connect = bool(configure)
+        """False: the handshake stops after HELLO (a status query that must work even with a
+        configuration the device would refuse: ``p3dof device status`` shows the mismatch); nothing
+        can be streamed then."""
         self._last_sp: np.ndarray | None = None  # last setpoint [rad] that passed the safety layer
         self._last_sp_t = 0.0
         self.device_config: P.Config | None = None
@@ -229,6 +234,9 @@ class Device(Link):
         assert h is not None
         if h.protocol not in P.SUPPORTED_VERSIONS:
             raise ProtocolMismatchError(P.PROTOCOL_VERSION, h.protocol, h.firmware)
+        if not self.configure_on_connect:
+            self.request_status()
+            return
         rate = self.max_step_rate
         if rate is not None and self.cfg.max_speed > rate:
             raise DeviceError(
@@ -356,6 +364,16 @@ class Device(Link):
         self._last_sp, self._last_sp_t = c.angles, now
         return c.angles
 
+    def config_problem(self) -> str | None:
+        """Why the device would refuse this host's configuration (its step rate, from HELLO), or None."""
+        rate = self.max_step_rate
+        if rate is not None and self.cfg.max_speed > rate:
+            return (
+                f"the rig asks {self.cfg.max_speed} microsteps/s per motor, the device steps at most {rate}: "
+                "run, jog, home and park will refuse it (lower [actuators] max_speed_deg_s or the microstepping)"
+            )
+        return None
+
     def send_setpoint(self, angles: object, arrival: float | None = None) -> np.ndarray:
         """Queue motor angles [rad] (non-blocking; the newest wins). Returns what was queued.
 
@@ -363,6 +381,8 @@ class Device(Link):
         the writer adds the latency to :attr:`frame_latency` when it has written their frame."""
         if self.estopped:
             raise DeviceError("e-stop active: reset_estop() first")
+        if not self.configure_on_connect:
+            raise DeviceError(f"{self.url}: opened for status only (configure=False): nothing is streamed")
         c = self.safe(angles)
         lim = self.cfg.soft_limit_steps
         # the nearest steps inside the limit (a limit that is not a whole number of steps rounds in)

@@ -137,10 +137,12 @@ class EmulatedDevice:
         return [int(x) for x in self._bank.steps]
 
     def new_connection(self) -> None:
-        """A host connected afresh (TCP): parse from a clean state, the SEQ books start over."""
+        """A host connected afresh (TCP): parse from a clean state, the SEQ books start over (its
+        first command is not a retransmission of the previous host's last one, even with the same SEQ)."""
         with self._lock:
             self.parser.reset()
             self._expected = None
+            self._last_command = None
 
     def close(self) -> None:
         if self._log:
@@ -311,6 +313,9 @@ class EmulatedDevice:
 
     def _handle(self, f: P.Frame) -> bytes:
         self.frames_ok += 1
+        if f.type == P.MsgType.HELLO:  # a host (re)starts its session: its SEQ books start over (as the firmware)
+            self._expected = None
+            self._last_command = None
         last = self._last_command
         if last is not None and f.type in P.COMMANDS and (f.seq, f.type) == last[:2]:
             # a retransmission of the last command (its answer was lost): answer again, do not act again

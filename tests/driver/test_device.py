@@ -295,3 +295,19 @@ def test_emulator_transport_is_an_enum():
     emu.stop()
     with pytest.raises(ValueError, match="mode must be 'pty' or 'tcp'"):
         Emulator("serial")
+
+
+def test_a_second_host_session_is_not_a_retransmission_nor_a_loss():
+    """Two hosts in turn on one device (no reset between them, as over TCP or with DTR off): the
+    second's HELLO may carry the same SEQ as the first's last command; it starts its own books, so
+    nothing is answered from the cache nor counted lost. A status-only session does not configure."""
+    with Emulator("tcp") as emu:
+        for _ in range(3):
+            d = Device(emu.url, configure=False, enable=False)
+            d.open()
+            st = d.request_status()
+            d.close(park=False)
+            assert st is not None
+            with pytest.raises(DeviceError, match="status only"):
+                d.send_setpoint([0.0, 0.0, 0.0])
+        assert emu.device.lost == 0 and not emu.device.configured
