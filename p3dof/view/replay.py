@@ -147,13 +147,19 @@ def read_cue_csv(directory: str | Path, t: np.ndarray) -> np.ndarray | None:
             v = [float(x) for x in r]
         except ValueError:
             continue
-        if len(v) == len(CUE_COLUMNS) and all(math.isfinite(x) for x in v):
+        if len(v) == len(CUE_COLUMNS) and all(abs(x) <= _PLAUSIBLE for x in v):  # NaN fails too
             vals.append(v)
     if not vals:
         return None
     a = np.array(vals)
     idx = np.clip(np.searchsorted(a[:, 0], t - 1e-9), 0, len(a) - 1)
     return np.asarray(a[idx, 1:])
+
+
+_PLAUSIBLE = 1e6
+"""The largest magnitude a recorded value may have (a run's angles are a radian or two, its times
+hours of seconds): a row beyond it is a damaged row, counted and skipped, not drawn (1e308 would
+overflow the figures' arithmetic)."""
 
 
 def read_motors_csv(path: str | Path) -> dict[str, np.ndarray]:
@@ -187,7 +193,7 @@ def read_motors_csv(path: str | Path) -> dict[str, np.ndarray]:
         except ValueError:
             bad += 1
             continue
-        if len(vals) == len(MOTORS_COLUMNS) and all(math.isfinite(v) for v in vals):
+        if len(vals) == len(MOTORS_COLUMNS) and all(abs(v) <= _PLAUSIBLE for v in vals):  # NaN fails too
             data.append(vals)
         else:
             bad += 1

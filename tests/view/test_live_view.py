@@ -615,3 +615,23 @@ def test_channel_gains_act_on_their_own_channel():
     )
     assert no_tilt["roll_tilt"] == no_tilt["pitch_tilt"] == 0.0 and no_tilt["roll_rot"] == ref["roll_rot"]
     assert no_rot["roll_rot"] == no_rot["pitch_rot"] == 0.0 and no_rot["pitch_tilt"] == ref["pitch_tilt"]
+
+
+def test_a_recorded_run_with_absurd_values_skips_those_rows(tmp_path):
+    """A damaged motors.csv (1e308, inf in a row) is replayed without those rows (counted as
+    malformed), never drawn: 1e308 would overflow the figures' arithmetic."""
+    from p3dof.runtime.report import MOTORS_COLUMNS
+
+    width = len(MOTORS_COLUMNS)
+    rows = [",".join(MOTORS_COLUMNS)]
+    for i in range(6):
+        v = [i * 0.01] + [0.001 * i] * (width - 2) + [1.0]
+        if i == 2:
+            v[1] = 1e308
+        if i == 3:
+            v[2] = float("inf")
+        rows.append(",".join(repr(x) for x in v))
+    (tmp_path / "motors.csv").write_text("\n".join(rows) + "\n")
+    cols = read_motors_csv(tmp_path)
+    assert len(cols["t_s"]) == 4 and int(cols["_rejected"][0]) == 2
+    assert np.all(np.abs(cols["desired1_rad"]) < 1.0)
