@@ -231,6 +231,8 @@ class TelemetryError(P3dofError):
 
     def __init__(self, reason: str, detail: str = "") -> None:
         self.reason = reason
+        self.detail = detail
+        """What happened, for people (the message without the counting ``reason``)."""
         super().__init__(f"{reason}: {detail}" if detail else reason)
 
 

@@ -139,11 +139,13 @@ class _PipeSafe(io.TextIOBase):
 def _as_flag(e: Exception, argv: list[str] | None) -> str:
     """A library error names the value it refuses by its parameter (``workers``); when the user set
     that value with a flag on this command line (``--workers``), say the flag."""
-    if not isinstance(e, InvalidInputError):
+    if not isinstance(e, InvalidInputError) or e.field.startswith("-"):  # the command line's own errors name it
         return str(e)
     flag = "--" + e.field.replace("_", "-")
     words = sys.argv[1:] if argv is None else argv
     if not any(w == flag or w.startswith(flag + "=") for w in words):
+        if e.value is not None and str(e.value) in words:  # a positional argument: the value says which
+            return f"{e.value}: {e.reason}"
         return str(e)
     return f"{flag} {e.value}: {e.reason}" if e.value is not None else f"{flag}: {e.reason}"
 
@@ -186,7 +188,7 @@ def _run(args: argparse.Namespace, argv: list[str] | None) -> int:
         say(f"error: {e}")
         return EXIT_NO_TELEMETRY
     except (OutputError, TelemetryError) as e:
-        say(f"error: {e}")
+        say(f"error: {e.detail or e}" if isinstance(e, TelemetryError) else f"error: {e}")
         if isinstance(e, TelemetryError) and e.reason == "port_in_use":
             return EXIT_DEVICE
         return EXIT_IO if isinstance(e, OutputError) or e.reason in ("missing_file", "unreadable") else EXIT_ERROR

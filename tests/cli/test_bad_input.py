@@ -267,3 +267,19 @@ def test_a_reader_that_leaves_early_is_not_an_error(cmd, code):
     err = p.stderr.read()
     assert p.wait(timeout=120) == code, err
     assert "Broken pipe" not in err and "Traceback" not in err and "Exception ignored" not in err, err
+
+
+@pytest.mark.parametrize(
+    ("cmd", "starts", "absent"),
+    [
+        ("assess /nonexistent-p3dof.csv", "p3dof: error: no such recording: /nonexistent-p3dof.csv", "missing_file"),
+        ("view /nonexistent-p3dof", "p3dof: error: /nonexistent-p3dof: cannot read it", "recording="),
+        ("design --out /tmp/p3dof-never --scheduler nope", "p3dof: error: --scheduler nope:", "scheduler="),
+    ],
+)
+def test_errors_speak_of_what_the_user_typed(cmd, starts, absent):
+    """No internal reason code or parameter name leads a message: a positional value is named as
+    given, a flag as typed."""
+    r = subprocess.run([sys.executable, "-m", "p3dof", *cmd.split()], capture_output=True, text=True, timeout=120)
+    assert r.stderr.startswith(starts) and absent not in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
