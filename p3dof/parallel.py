@@ -103,6 +103,43 @@ def run_map(
     return results
 
 
+def _connect(client_class: Any, address: str) -> Any:
+    """A Dask client of ``address``, made on a thread with a hard deadline: whatever listens there
+    (a silent listener that never finishes the handshake, a web server whose reply Dask reads as a
+    3 EiB frame) is one ClusterError after :data:`CONNECT_TIMEOUT` + 5 s, never a hang or a crash."""
+    import threading
+
+    class _Client(client_class):  # type: ignore[misc]
+        def __del__(self) -> None:
+            """Nothing at collection: a client is closed by :func:`_dask_map`; one half made by a
+            failed connection would otherwise wait 20 s (and print a traceback) to close nothing."""
+
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = _Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)
+        except BaseException as e:  # MemoryError from a garbage frame included: reported below
+            # only the words leave this thread: the half-made client is collected here (its
+            # __del__ waits 20 s to close a connection that never was, on this daemon thread)
+            box["error"] = (type(e).__name__, str(e), isinstance(e, (OSError, TimeoutError)))
+
+    t = threading.Thread(target=connect, name="p3dof-dask-connect", daemon=True)
+    t.start()
+    t.join(CONNECT_TIMEOUT + 5.0)
+    if t.is_alive():
+        raise ClusterError(
+            f"no Dask scheduler answers at {address} (something listens there but did not complete "
+            f"Dask's handshake within {CONNECT_TIMEOUT + 5:g} s): is it the scheduler's port (default 8786)?"
+        )
+    if "error" in box:
+        name, text, network = box["error"]
+        raise ClusterError(
+            f"cannot reach the Dask scheduler at {address}: {name}; {text if network else 'is it a Dask scheduler?'}"
+        )
+    return box["client"]
+
+
 def _dask_map(fn: Callable[[T], R], items: Sequence[T], address: str, say: Callable[[int, int], None]) -> list[R]:
     try:
         from distributed import Client
@@ -110,10 +147,7 @@ def _dask_map(fn: Callable[[T], R], items: Sequence[T], address: str, say: Calla
         raise ClusterError(
             "a Dask scheduler needs dask distributed: pip install 'p3dof[cluster]' (on this machine and the workers)"
         ) from None
-    try:
-        client = Client(address, timeout=CONNECT_TIMEOUT, set_as_default=False)  # type: ignore[no-untyped-call]
-    except (OSError, TimeoutError) as e:
-        raise ClusterError(f"cannot reach the Dask scheduler at {address}: {e}") from None
+    client = _connect(Client, address)
     try:
         futures = client.map(fn, list(items), pure=False)
         results: list[Any] = []
@@ -127,4 +161,4 @@ def _dask_map(fn: Callable[[T], R], items: Sequence[T], address: str, say: Calla
             say(done, len(futures))
         return results
     finally:
-        client.close()  # type: ignore[no-untyped-call]
+        client.close()

@@ -142,3 +142,40 @@ def test_unwritable_out_and_single_only_flags_fail_before_the_work(recordings, t
     assert rc == ERROR and "--device" in err and "one recording" in err
     rc, _, err = _batch(capsys, ["assess", *recordings, "--scheduler", "http://nowhere"])
     assert rc == ERROR and "tcp://HOST:PORT" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("peer", ["web server", "silent listener"])
+def test_a_scheduler_address_that_is_not_dask_is_one_error(peer, monkeypatch):
+    """Whatever listens at --scheduler (a web server whose reply Dask reads as a 3 EiB frame, a
+    listener that never answers) ends in one ClusterError, in bounded time, no traceback."""
+    import socket
+    import threading
+
+    from p3dof import parallel
+    from p3dof.parallel import ClusterError
+
+    monkeypatch.setattr(parallel, "CONNECT_TIMEOUT", 1.0)
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    port = srv.getsockname()[1]
+    conns = []
+
+    def serve():
+        while True:
+            try:
+                c, _ = srv.accept()
+            except OSError:
+                return
+            conns.append(c)
+            if peer == "web server":
+                c.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" * 10)
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        with pytest.raises(ClusterError, match="Dask scheduler"):
+            parallel.run_map(abs, [1, 2], scheduler=f"tcp://127.0.0.1:{port}")
+    finally:
+        srv.close()
+        for c in conns:
+            c.close()
