@@ -90,13 +90,20 @@ def _signals_like_ctrl_c() -> None:
                 signal.signal(getattr(signal, name), handler)
 
 
+_STREAMING = frozenset({"vr-monitor", "emulate", "fake-game", "fake-ac", "fake-imu", "run", "record", "view"})
+"""Commands that write to standard output until they are stopped."""
+
+
 class _PipeSafe(io.TextIOBase):
     """Standard output that a closed pipe does not stop (``p3dof … | head``): once the reader has
     gone, the rest of the output is dropped and the command ends with its own exit status (a
     ``size`` verdict, a limit violation), not with a write error."""
 
-    def __init__(self, stream: TextIO) -> None:
+    def __init__(self, stream: TextIO, stop_when_gone: bool = False) -> None:
         self.stream: TextIO | None = stream
+        self.stop_when_gone = stop_when_gone
+        """A command that streams until stopped (``vr-monitor``, ``emulate``, a run) ends as on
+        Ctrl-C when its reader has gone: it parks and writes its files, then exits with its status."""
 
     def write(self, s: str) -> int:
         if self.stream is not None:
@@ -114,6 +121,10 @@ class _PipeSafe(io.TextIOBase):
                 self._gone()
 
     def _gone(self) -> None:
+        if self.stop_when_gone:
+            import _thread
+
+            _thread.interrupt_main()  # KeyboardInterrupt in the main thread: the command's Ctrl-C path
         # Python flushes sys.stdout at exit: point the descriptor at /dev/null so that flush is quiet
         try:
             fd = os.open(os.devnull, os.O_WRONLY)
@@ -162,9 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "out_default", None) and not args.out:
         args.out = args.out_default
     _signals_like_ctrl_c()
+    for name in ("stdout", "stderr"):  # started with a closed descriptor (`>&-`): write nowhere, not crash
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w"))  # noqa: SIM115 - for the life of the process
     stdout = sys.stdout
-    if stdout is not None and not isinstance(stdout, _PipeSafe):
-        sys.stdout = _PipeSafe(stdout)
+    if not isinstance(stdout, _PipeSafe):
+        sys.stdout = _PipeSafe(stdout, stop_when_gone=args.command in _STREAMING)
     try:
         return _run(args, argv)
     finally:

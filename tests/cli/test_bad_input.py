@@ -283,3 +283,22 @@ def test_errors_speak_of_what_the_user_typed(cmd, starts, absent):
     r = subprocess.run([sys.executable, "-m", "p3dof", *cmd.split()], capture_output=True, text=True, timeout=120)
     assert r.stderr.startswith(starts) and absent not in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("fd", [1, 2])
+@pytest.mark.parametrize("cmd", ["rig init", "calibrate --plan 6", "demo --duration 1"])
+def test_a_command_started_with_a_closed_stdout_or_stderr_still_runs(cmd, fd):
+    """``p3dof … >&-`` / ``2>&-``: the output goes nowhere, the command does its work and exits
+    with its own status (it used to be an internal error: sys.stdout is None then)."""
+    import os
+
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", *cmd.split()],
+        preexec_fn=lambda: os.close(fd),
+        stdout=subprocess.PIPE if fd == 2 else None,
+        stderr=subprocess.PIPE if fd == 1 else None,
+        text=True,
+        timeout=120,
+    )
+    out = (r.stdout or "") + (r.stderr or "")
+    assert r.returncode == 0 and "internal error" not in out and "Traceback" not in out, out
