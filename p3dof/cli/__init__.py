@@ -154,11 +154,14 @@ def _as_flag(e: Exception, argv: list[str] | None) -> str:
         return str(e)
     flag = "--" + e.field.replace("_", "-")
     words = sys.argv[1:] if argv is None else argv
-    if not any(w == flag or w.startswith(flag + "=") for w in words):
+    value = e.value if not (isinstance(e.value, str) and (not e.value or e.value != e.value.strip())) else repr(e.value)
+    # as typed: the whole flag, FLAG=VALUE, or a prefix argparse took for it (--supply for --supply-v)
+    typed = [w.split("=", 1)[0] for w in words if w.startswith("--") and len(w.split("=", 1)[0]) > 2]
+    if not any(flag.startswith(w) for w in typed):
         if e.value is not None and str(e.value) in words:  # a positional argument: the value says which
-            return f"{e.value}: {e.reason}"
+            return f"{value}: {e.reason}"
         return str(e)
-    return f"{flag} {e.value}: {e.reason}" if e.value is not None else f"{flag}: {e.reason}"
+    return f"{flag} {value}: {e.reason}" if e.value is not None else f"{flag}: {e.reason}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import ipaddress
 import math
+import re
 import socket
 import struct
 import time
@@ -172,6 +173,10 @@ def decode_gt7(plain: bytes, kin: WorldVectorKinematics) -> TelemetrySample:
     )
 
 
+_HOST_NAME = re.compile(r"(?=.{1,253}\Z)(?!-)[A-Za-z0-9-]{1,63}(?<!-)(\.(?!-)[A-Za-z0-9-]{1,63}(?<!-))*\.?")
+"""A DNS host name (RFC 1123)."""
+
+
 class GT7Source(UdpListener):
     """Gran Turismo 7: listens on UDP 33740 (``?listen=PORT``), sends the heartbeat to the console.
 
@@ -189,6 +194,7 @@ class GT7Source(UdpListener):
         self._kin = WorldVectorKinematics()
         self._next_beat = -math.inf
         self.heartbeats = 0
+        self._said: set[tuple[str, int]] = set()  # consoles whose failing heartbeat was said
 
     @classmethod
     def from_url(cls, url: str, **kw: Any) -> GT7Source:
@@ -213,6 +219,12 @@ class GT7Source(UdpListener):
                 ipaddress.IPv4Address(console)
             except ValueError:
                 raise InvalidInputError("source URL", url, f"{console} is not an IPv4 address") from None
+        elif console and not _HOST_NAME.fullmatch(console):  # the console is an IPv4 host (PS4/PS5)
+            raise InvalidInputError(
+                "source URL",
+                url,
+                f"{console!r} is not the console's IPv4 address or host name (e.g. gt7://192.168.1.50)",
+            )
         if cport == 0:
             raise InvalidInputError("source URL", url, "the console's port must be in 1..65535")
         consoles = [(console, cport)] if console else None
@@ -235,8 +247,12 @@ class GT7Source(UdpListener):
                     self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
                 self.sock.sendto(b"A", (host, port))
                 self.heartbeats += 1
-            except OSError as e:  # no route, no broadcast here: try again at the next beat
-                log.debug("%s: heartbeat to %s:%d: %s", self.url, host, port, e)
+            except OSError as e:  # no route, no broadcast here, a name that does not resolve: try again
+                if (host, port) not in self._said and not self.quiet:  # said once per console, then at debug level
+                    log.warning("%s: cannot send the heartbeat to %s:%d: %s (retrying)", self.url, host, port, e)
+                    self._said.add((host, port))
+                else:
+                    log.debug("%s: heartbeat to %s:%d: %s", self.url, host, port, e)
 
     def decode(self, data: bytes) -> TelemetrySample:
         return decode_gt7(decrypt_gt7(data), self._kin)

@@ -63,7 +63,7 @@ def write_run_record(
 ) -> list[Path]:
     """What a replay needs beside ``motors.csv``: ``cue.csv`` (:data:`CUE_COLUMNS`), ``run.json`` (the
     geometry the run used, SI, the rig file, source, solver, rate: authoritative even when command-line
-    flags overrode the rig file) and ``rig.toml`` (a copy of the rig file, when there was one)."""
+    flags overrode the rig file; the latency from a datagram to its frame) and ``rig.toml`` (a copy of the rig file, when there was one)."""
     import json
 
     out = Path(out)
@@ -86,6 +86,7 @@ def write_run_record(
         "rig_file": str(rig.path) if rig.path is not None else None,
         "rig_name": rig.name,
         **{k: v for k, v in info.items() if isinstance(v, (str, int, float, bool)) or v is None},
+        "datagram_latency": report.summary.datagram_latency,  # None for a replay or shared memory
     }
     try:
         (out / "run.json").write_text(json.dumps(record, indent=2) + "\n")

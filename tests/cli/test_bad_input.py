@@ -302,3 +302,20 @@ def test_a_command_started_with_a_closed_stdout_or_stderr_still_runs(cmd, fd):
     )
     out = (r.stdout or "") + (r.stderr or "")
     assert r.returncode == 0 and "internal error" not in out and "Traceback" not in out, out
+
+
+def test_a_flag_given_by_its_prefix_or_an_empty_value_is_shown_as_such():
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "rig", "init", "--motor", "34HS59-5004S", "--supply", "47"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 1 and r.stderr.startswith("p3dof: error: --supply-v 47.0:"), r.stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "p3dof", "demo", "--duration", "1", "--view", "127.0.0.1:0", "--view-host", ""],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 1 and r.stderr.startswith("p3dof: error: --view-host '':"), r.stderr

@@ -114,3 +114,25 @@ def test_a_clock_stepped_back_is_counted_not_reported():
         log.add(x)
     s = log.summary()
     assert s is not None and s["n"] == 3 and s["max_ms"] == pytest.approx(10.0) and s["clock_steps"] == 2
+
+
+def test_the_command_line_reports_it_in_json_and_run_json(tmp_path):
+    import json
+    import subprocess
+
+    port = _free_udp_port()
+    sender = FakeUdpSender("forza", "127.0.0.1", port, rate=60)
+    sender.start()
+    try:
+        r = subprocess.run(
+            [sys.executable, "-m", "p3dof", "run", "--source", f"forza://127.0.0.1:{port}", "--duration", "3"]
+            + ["--out", str(tmp_path / "out"), "--json"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        sender.stop()
+    assert r.returncode == 0, r.stderr
+    _check(json.loads(r.stdout)["datagram_latency"], "command handed to the sink")
+    _check(json.loads((tmp_path / "out" / "run.json").read_text())["datagram_latency"], "command handed to the sink")

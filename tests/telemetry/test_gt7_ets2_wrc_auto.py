@@ -524,3 +524,21 @@ def test_scs_says_windows_only_without_dir():
         open_source("scs-shm://").open()
     with pytest.raises(p3dof.TelemetryError, match="fake-game"):
         open_source("scs-shm://?dir=/nonexistent-p3dof").open()
+
+
+@pytest.mark.parametrize(
+    ("url", "why"),
+    [
+        ("gt7://999.1.1.1", "not an IPv4 address"),
+        ("gt7://[::1]", "IPv4 address or host name"),
+        ("gt7://a%20b", "IPv4 address or host name"),
+        ("gt7://?listen=0", "not in 1..65535"),
+        ("gt7://10.0.0.5:0", "1..65535"),
+    ],
+)
+def test_gt7_urls_that_cannot_reach_a_console_are_refused(url, why):
+    from p3dof.exceptions import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match=why):
+        open_source(url)
+    assert "ps5.local" in open_source("gt7://ps5.local").description
