@@ -125,8 +125,10 @@ def test_the_command_line_reports_it_in_json_and_run_json(tmp_path):
     sender.start()
     try:
         r = subprocess.run(
-            [sys.executable, "-m", "p3dof", "run", "--source", f"forza://127.0.0.1:{port}", "--duration", "3",
-             "--out", str(tmp_path / "out"), "--json"],  # fmt: skip
+            [
+                *(sys.executable, "-m", "p3dof", "run", "--source", f"forza://127.0.0.1:{port}"),
+                *("--duration", "3", "--out", str(tmp_path / "out"), "--json"),
+            ],
             capture_output=True,
             text=True,
             timeout=120,
