@@ -319,9 +319,14 @@ def _report_run(
     if summary.limit_violations + summary.rate_violations:
         return EXIT_LIMITS, quality, torque
     if summary.telemetry["accepted"] == 0 and not getattr(args, "allow_empty", False):
-        say(
-            f"warning: no telemetry received from {source.description} (exit {EXIT_NO_TELEMETRY}; --allow-empty accepts it)"
+        tel = summary.telemetry
+        what = (
+            f"no usable telemetry from {source.description}: {tel['received']} received, all rejected "
+            f"({', '.join(f'{k} {v}' for k, v in tel['rejected'].items())})"
+            if tel.get("received")
+            else f"no telemetry received from {source.description}"
         )
+        say(f"warning: {what} (exit {EXIT_NO_TELEMETRY}; --allow-empty accepts it)")
         return EXIT_NO_TELEMETRY, quality, torque
     return EXIT_OK, quality, torque
 

@@ -450,8 +450,15 @@ class Pipeline:
         if self.source.replay or self.notice is None:
             return
         t = k * self.dt
-        if self.source.stats.accepted == 0 and t >= self._next_notice:
-            self.notice(f"waiting for {self.source.description} ... ({t:.0f} s, nothing received yet)")
+        st = self.source.stats
+        if st.accepted == 0 and t >= self._next_notice:
+            if st.received:  # datagrams come, none is usable: say why, not "nothing"
+                why = ", ".join(f"{k} {v}" for k, v in st.rejected.items()) or "none accepted"
+                self.notice(
+                    f"waiting for {self.source.description} ... ({t:.0f} s: {st.received} received, none usable: {why})"
+                )
+            else:
+                self.notice(f"waiting for {self.source.description} ... ({t:.0f} s, nothing received yet)")
             self._next_notice = t + self.notice_interval
 
     def park(self, k: int = 0, wall0: float | None = None, timeout: float = 10.0, realtime: bool = True) -> bool:
