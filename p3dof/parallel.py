@@ -49,8 +49,11 @@ def validate_scheduler(address: str) -> str:
     """``tcp://HOST:PORT`` (or ``tls://``), else InvalidInputError."""
     import re
 
-    if not re.fullmatch(r"(tcp|tls)://[A-Za-z0-9.\-_\[\]:]+:\d{1,5}", address or ""):
+    m = re.fullmatch(r"(tcp|tls)://[A-Za-z0-9.\-_\[\]:]+:(\d{1,5})", address or "")
+    if not m:
         raise InvalidInputError("scheduler", address, "must be tcp://HOST:PORT (a Dask distributed scheduler)")
+    if not 1 <= int(m.group(2)) <= 65535:
+        raise InvalidInputError("scheduler", address, "its port must be in 1..65535 (Dask's default is 8786)")
     return address
 
 
