@@ -54,9 +54,10 @@ class LatencyLog:
             self.count += 1
             self.max_s = max(self.max_s, seconds)
 
-    def summary(self) -> dict[str, object] | None:
+    def summary(self, clock: str | None = None) -> dict[str, object] | None:
         """``{"to", "clock", "n", "p50_ms", "p99_ms", "max_ms", "clock_steps"}`` (p50/p99 of the newest
-        figures, max of all), or None before the first figure."""
+        figures, max of all), or None before the first figure; ``clock`` says how the arrivals were
+        stamped when the log was made before anyone knew (``--source auto`` learns it on detection)."""
         with self._lock:
             if not self.count:
                 return None
@@ -65,7 +66,7 @@ class LatencyLog:
         p50, p99 = np.percentile(recent, [50, 99])
         return {
             "to": self.to,
-            "clock": self.clock,
+            "clock": self.clock if clock is None else clock,
             "n": n,
             "p50_ms": float(p50) * 1e3,
             "p99_ms": float(p99) * 1e3,

@@ -125,18 +125,39 @@ class ClosedFormSolver(Solver):
         if not closure < 1e-9:
             return super().step(target, dt)
         q = self._joints(ml, kl, R)
+        held = [abs(x - y) >= s * (1.0 - 1e-9) for x, y in zip(ml, m0l)]
+        return self._commit(t, dt, ml, m0l, q, pose, closure, t0, held, saturated)
+
+    def _commit(
+        self,
+        t: Target,
+        dt: float,
+        ml: list[float],
+        m0: list[float],
+        q: np.ndarray,
+        pose: Pose,
+        closure: float,
+        t0: float,
+        rate_held: list[bool],
+        saturated: bool | None,
+    ) -> Result:
+        """The end of both fast paths: the state committed and the result, with the active limits
+        (``rate_held``: which motors the rate limit held) and the out-of-reach warning (``saturated``:
+        the closed form said so; None: inferred from a missed target at a position limit)."""
         elapsed = time.perf_counter() - t0
-        self._v = np.array([(a - b) / dt for a, b in zip(ml, m0l)])
+        self._v = np.array([(a - b) / dt for a, b in zip(ml, m0)])
         self._q = q
         self._exact = q
         e = (pose.heave - t.heave, pose.roll - t.roll, pose.pitch - t.pitch)
         limited = []
         for n in range(3):
-            if abs(ml[n]) >= lim:
+            if abs(ml[n]) >= self.limits.position:
                 limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
-            if abs(ml[n] - m0l[n]) >= s * (1.0 - 1e-9):
+            if rate_held[n]:
                 limited.append(ActiveLimit(n + 1, LimitKind.RATE))
         converged = max(abs(x) for x in e) <= self.tol and math.hypot(*e) <= self.tol
+        if saturated is None:
+            saturated = not converged and any(a.kind == LimitKind.POSITION for a in limited)
         warnings = ("target out of reach: saturated at the motor limits",) if saturated else ()
         return Result(
             motor_angles=np.array(ml),
@@ -208,34 +229,7 @@ class ClosedFormSolver(Solver):
         q = self._joints(ml, kl, R)
         if not np.isfinite(q).all():
             return None
-        elapsed = time.perf_counter() - t0
-        self._v = np.array([(a - b) / dt for a, b in zip(ml, m0)])
-        self._q = q
-        self._exact = q
-        e = (pose.heave - t.heave, pose.roll - t.roll, pose.pitch - t.pitch)
-        limited = []
-        for n in range(3):
-            if abs(ml[n]) >= self.limits.position:
-                limited.append(ActiveLimit(n + 1, LimitKind.POSITION))
-            if rate_held[n]:
-                limited.append(ActiveLimit(n + 1, LimitKind.RATE))
-        converged = max(abs(x) for x in e) <= self.tol and math.hypot(*e) <= self.tol
-        warnings: tuple[str, ...] = ()
-        if not converged and any(a.kind == LimitKind.POSITION for a in limited):
-            warnings = ("target out of reach: saturated at the motor limits",)
-        return Result(
-            motor_angles=np.array(ml),
-            q=q.copy(),
-            joint_names=self.joint_names,
-            converged=converged,
-            iterations=1,
-            task_error=np.array(e),
-            closure_residual=closure,
-            limited=tuple(limited),
-            solve_time=elapsed,
-            pose=pose,
-            warnings=warnings,
-        )
+        return self._commit(t, dt, ml, m0, q, pose, closure, t0, rate_held, None)
 
     def _closure(self, m: list[float], k: list[float], C: Sequence[Sequence[float]]) -> float:
         """Largest distance component [m] between each leg's C_n from its motor and knee angles

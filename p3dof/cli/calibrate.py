@@ -122,6 +122,25 @@ def _print(res: Any, args: argparse.Namespace) -> None:
         say("nothing written (--out NEW.toml writes the corrected rig file)")
 
 
+def add_precision_args(p: Any, prefix: str = "") -> None:
+    """``--sigma-deg`` and ``--sigma-mm``: the readings' precision, as ``calibrate`` and ``device
+    calibrate`` take it (``prefix`` leads the help text)."""
+    p.add_argument(
+        "--sigma-deg",
+        type=ranged(1e-6, 45.0, "deg"),
+        default=0.05,
+        metavar="DEG",
+        help=f"{prefix}precision of a roll/pitch reading (0.05)",
+    )
+    p.add_argument(
+        "--sigma-mm",
+        type=ranged(1e-6, 1000.0, "mm"),
+        default=0.5,
+        metavar="MM",
+        help=f"{prefix}precision of a heave reading (0.5)",
+    )
+
+
 def add_parsers(sub: Any) -> None:
     p = sub.add_parser(
         "calibrate",
@@ -140,20 +159,7 @@ def add_parsers(sub: Any) -> None:
         default="offsets",
         help="offsets: the three crank zero offsets (default); geometry: also every leg's R, r, l1, l2 and azimuths",
     )
-    p.add_argument(
-        "--sigma-deg",
-        type=ranged(1e-6, 45.0, "deg"),
-        default=0.05,
-        metavar="DEG",
-        help="precision of a roll/pitch reading (0.05)",
-    )
-    p.add_argument(
-        "--sigma-mm",
-        type=ranged(1e-6, 1000.0, "mm"),
-        default=0.5,
-        metavar="MM",
-        help="precision of a heave reading (0.5)",
-    )
+    add_precision_args(p)
     p.add_argument(
         "--max-std",
         type=positive,

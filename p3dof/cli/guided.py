@@ -31,6 +31,7 @@ from p3dof.cli._common import (
     rig_from_args,
     say,
 )
+from p3dof.cli.calibrate import add_precision_args
 from p3dof.exceptions import DeviceError, InvalidInputError, P3dofError
 
 SIGNS = "roll > 0: right side down; pitch > 0: nose down; heave > 0: plate centre up [mm]"
@@ -260,20 +261,7 @@ def add_device_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--imu-timeout", type=ranged(0.0, 600.0, "s"), default=5.0, metavar="S", help=argparse.SUPPRESS)
     g.add_argument("--min-readings", type=integer(1, 100000), default=3, help=argparse.SUPPRESS)
     g.add_argument("--fit", choices=("offsets", "geometry"), default="offsets", help="calibrate: what to fit (offsets)")
-    g.add_argument(
-        "--sigma-deg",
-        type=ranged(1e-6, 45.0, "deg"),
-        default=0.05,
-        metavar="DEG",
-        help="calibrate: roll/pitch precision (0.05)",
-    )
-    g.add_argument(
-        "--sigma-mm",
-        type=ranged(1e-6, 1000.0, "mm"),
-        default=0.5,
-        metavar="MM",
-        help="calibrate: heave precision (0.5)",
-    )
+    add_precision_args(g, "calibrate: ")
     g.add_argument("--max-std", type=positive, default=0.5, metavar="X", help=argparse.SUPPRESS)
     g.add_argument(
         "--heave-datum",

@@ -482,8 +482,7 @@ class Pipeline:
         device sink's own measurement) or, for other sinks, to the command handed to the sink:
         :meth:`p3dof.latency.LatencyLog.summary` so far (None: no datagram has reached the output)."""
         log = self.sink.frame_latency if self.sink.frame_latency is not None else self._to_sink
-        log.clock = self.source.arrival_clock
-        return log.summary()
+        return log.summary(clock=self.source.arrival_clock)
 
     def _latched_estop_at(self) -> float | None:
         """When the e-stop that is still latched was pressed (None: not latched at the end)."""

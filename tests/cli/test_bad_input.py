@@ -319,3 +319,29 @@ def test_a_flag_given_by_its_prefix_or_an_empty_value_is_shown_as_such():
         timeout=60,
     )
     assert r.returncode == 1 and r.stderr.startswith("p3dof: error: --view-host '':"), r.stderr
+
+
+def test_a_streaming_command_stops_when_its_reader_has_gone():
+    """``p3dof vr-monitor … | head -1``: a command that writes until it is stopped ends as on
+    Ctrl-C once a write finds the reader gone (the one-shot commands drop the rest instead)."""
+    import os
+    import time
+
+    from p3dof.cli import _PipeSafe
+
+    r, w = os.pipe()
+    os.close(r)
+    out = _PipeSafe(os.fdopen(w, "w"), stop_when_gone=True)
+    with pytest.raises(KeyboardInterrupt):
+        for _ in range(100):
+            out.write("status line\n")
+            out.flush()
+            time.sleep(0.01)  # the interrupt lands in this (the main) thread
+    out.write("dropped\n")  # and nothing more fails
+    r2, w2 = os.pipe()
+    os.close(r2)
+    quiet = _PipeSafe(os.fdopen(w2, "w"), stop_when_gone=False)
+    for _ in range(3):
+        quiet.write("x\n")
+        quiet.flush()
+    assert quiet.stream is None
