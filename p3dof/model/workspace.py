@@ -7,6 +7,7 @@ limit of the pipeline (:class:`WorkspaceLimiter`) is a reachability search and l
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ __all__ = [
     "motor_rates_at",
     "plot_workspace",
     "ray_edge",
+    "ray_reach",
     "tilt_boundary",
     "tilt_grid",
     "workspace_figure",
@@ -113,13 +115,27 @@ def ray_edge(
         return p.reachable(pts[:, 0], pts[:, 1], pts[:, 2])
 
     p = platform
-    lo = np.zeros(n)
-    hi = np.full(n, max_distance)
+    return ray_reach(ok, n, max_distance, coarse, iterations)
+
+
+def ray_reach(
+    ok: Callable[[np.ndarray], np.ndarray],
+    shape: int | tuple[int, ...],
+    max_distance: float,
+    coarse: int,
+    iterations: int,
+) -> np.ndarray:
+    """How far each of a batch of rays stays reachable: ``ok(t)`` says, for distances ``t`` of the
+    given ``shape``, which rays are still inside. A coarse scan finds the first step outside, then
+    ``iterations`` bisections; a ray that starts outside reaches 0, one never left ``max_distance``.
+    (:func:`ray_edge` for one platform; :mod:`p3dof.sizing.design` for many candidates at once.)"""
+    lo = np.zeros(shape)
+    hi = np.full(shape, max_distance)
     open_ = ok(lo)  # rays that start inside
     found = ~open_
     hi[found] = 0.0
     for k in range(1, coarse + 1):
-        t = np.full(n, max_distance * k / coarse)
+        t = np.full(shape, max_distance * k / coarse)
         r = ok(t)
         newly = ~found & ~r
         hi[newly] = t[newly]
@@ -131,7 +147,7 @@ def ray_edge(
         active = open_ & (hi < max_distance)
         lo = np.where(active & r, mid, lo)
         hi = np.where(active & ~r, mid, hi)
-    return np.where(open_, np.where(hi >= max_distance, max_distance, lo), 0.0)
+    return np.asarray(np.where(open_, np.where(hi >= max_distance, max_distance, lo), 0.0))
 
 
 def tilt_boundary(

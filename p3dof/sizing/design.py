@@ -34,6 +34,7 @@ from p3dof.model.forward import wrap_angles as _wrap
 from p3dof.model.geometry import PlatformGeometry
 from p3dof.model.kinematics import LIMIT_TOLERANCE, Platform
 from p3dof.model.values import STANDARD_GRAVITY as GRAVITY
+from p3dof.model.workspace import ray_reach
 from p3dof.sizing.pareto import pareto_front
 
 __all__ = [
@@ -241,25 +242,7 @@ class _Candidates:
         def ok(t: np.ndarray) -> np.ndarray:
             return self.reachable(t * d[0], t * d[1], t * d[2])
 
-        lo = np.zeros(n)
-        hi = np.full(n, max_distance)
-        open_ = ok(lo)
-        found = ~open_
-        hi[found] = 0.0
-        for k in range(1, coarse + 1):
-            t = np.full(n, max_distance * k / coarse)
-            r = ok(t)
-            newly = ~found & ~r
-            hi[newly] = t[newly]
-            found |= newly
-            lo = np.where(~found, t, lo)
-        for _ in range(iterations):
-            mid = 0.5 * (lo + hi)
-            r = ok(mid)
-            active = open_ & (hi < max_distance)
-            lo = np.where(active & r, mid, lo)
-            hi = np.where(active & ~r, mid, hi)
-        return np.where(open_, np.where(hi >= max_distance, max_distance, lo), 0.0)
+        return ray_reach(ok, n, max_distance, coarse, iterations)
 
 
 def valid_geometries(x: np.ndarray) -> np.ndarray:
